@@ -1,0 +1,149 @@
+//! The `MicroModel` trait: one interface for every micro model and both transports.
+
+use crate::math::{Mat3, Real};
+use protocol::{Diagnostics, ModelKind};
+use serde::{Deserialize, Serialize};
+
+/// What a model needs to know about the step it takes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepCtx {
+    /// Macro step number n: the model advances over [t_n, t_n + dt].
+    pub step: u64,
+    /// t_n in τe.
+    pub time: Real,
+    /// Δt of this micro step in τe.
+    pub dt: Real,
+    /// Run seed: with the particle index and the step it keys every random stream.
+    pub seed: u64,
+}
+
+/// The relaxation times a model exposes (τe units).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct RelaxationTimes {
+    /// Longest (reptation / disengagement) relaxation time τd: the Wi fields use it.
+    pub tau_d: Real,
+    /// Rouse (stretch) relaxation time τR; zero for models without stretch.
+    pub tau_r: Real,
+}
+
+/// A model's state in a form that another process or another model can take over.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelState {
+    /// The model that wrote it.
+    pub model: ModelKind,
+    /// Global index of the first particle.
+    pub first: usize,
+    /// Number of particles.
+    pub count: usize,
+    /// The state itself.
+    pub payload: StatePayload,
+}
+
+/// State payloads.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum StatePayload {
+    /// No micro state (Newtonian).
+    None,
+    /// A conformation tensor per particle (xx, yy, zz, xy, xz, yz), plus its stretch
+    /// where the model has one: the model-neutral summary every model can start from.
+    Conformation(Vec<[Real; 6]>),
+    /// A model's own full state, encoded by that model.
+    Native(Vec<u8>),
+}
+
+/// Errors a micro model can stop with. Each names the particle and step it happened at.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MicroError {
+    /// A conformation tensor lost positive definiteness (explicit integration past its
+    /// stability limit, or an unphysical flow).
+    #[error(
+        "{model}: conformation tensor of particle {particle} lost positive definiteness at step {step} (smallest eigenvalue {value:.6e}); reduce Δt or the flow rate"
+    )]
+    NotPositiveDefinite {
+        /// Model name.
+        model: ModelKind,
+        /// Global particle index.
+        particle: usize,
+        /// Step.
+        step: u64,
+        /// The smallest eigenvalue found.
+        value: Real,
+    },
+    /// A non-finite number appeared in the state or in κ.
+    #[error("{model}: non-finite {what} for particle {particle} at step {step}")]
+    NonFinite {
+        /// Model name.
+        model: ModelKind,
+        /// Global particle index.
+        particle: usize,
+        /// Step.
+        step: u64,
+        /// Which quantity.
+        what: &'static str,
+    },
+    /// Input of the wrong shape.
+    #[error("{0}")]
+    Shape(String),
+    /// A state that cannot be imported.
+    #[error("cannot import state: {0}")]
+    Import(String),
+    /// Model parameters out of range.
+    #[error("model parameter `{key}` = {value}: {allowed}")]
+    Param {
+        /// The parameter key as in the config.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// The allowed range.
+        allowed: &'static str,
+    },
+}
+
+/// A micro model advancing the state of a contiguous range of fluid particles.
+pub trait MicroModel: Send {
+    /// Which model this is.
+    fn kind(&self) -> ModelKind;
+
+    /// Global index of the first particle held.
+    fn first(&self) -> usize;
+
+    /// Number of particles held.
+    fn count(&self) -> usize;
+
+    /// Advance every held particle over [t_n, t_n + Δt] under its velocity gradient κ
+    /// (3×3, κ_αβ = ∂v_α/∂x_β, held constant over the step) and write σ(p) at t_n + Δt
+    /// in σe units, relative to the equilibrium mean, into `sigma`. Both slices have
+    /// `count()` entries, in particle order.
+    fn advance(&mut self, ctx: &StepCtx, kappa: &[Mat3], sigma: &mut [Mat3])
+    -> Result<(), MicroError>;
+
+    /// Zero-shear viscosity η0(p) in σe τe, as the macro scaling of SPEC §2 needs it.
+    fn eta0(&self) -> Real;
+
+    /// The model's relaxation times.
+    fn relaxation_times(&self) -> RelaxationTimes;
+
+    /// The current stress without advancing (σe units, relative to equilibrium).
+    fn stress(&self, sigma: &mut [Mat3]);
+
+    /// Molecular diagnostics per held particle.
+    fn diagnostics(&self, out: &mut [Diagnostics]);
+
+    /// Export the full state.
+    fn export_state(&self) -> ModelState;
+
+    /// Import a state exported by this model (native) or a model-neutral one.
+    fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError>;
+}
+
+/// Checks that κ and σ slices match the model's particle count.
+pub(crate) fn check_shapes(n: usize, kappa: &[Mat3], sigma: &[Mat3]) -> Result<(), MicroError> {
+    if kappa.len() != n || sigma.len() != n {
+        return Err(MicroError::Shape(format!(
+            "model holds {n} particles but got κ for {} and room for {} stresses",
+            kappa.len(),
+            sigma.len()
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,242 @@
+//! Conformation-tensor models (UCM/Oldroyd-B, Rolie-Poly): state, time step, checks.
+//!
+//! Time step (Strang splitting, second order): relax over Δt/2, deform exactly by
+//! E = exp(κΔt) (A ← E A Eᵀ, congruent and so positive definite), relax over Δt/2.
+//! The UCM relaxation is integrated exactly; the Rolie-Poly relaxation with Heun's
+//! method. After the step every tensor is checked: positive definite and finite, or the
+//! step fails naming the particle, the step and the smallest eigenvalue.
+
+use super::rolie_poly::RoliePolyParams;
+use super::ucm::UcmParams;
+use crate::math::{Mat3, Real, deformation_step, sym_from_array, sym_to_array};
+use crate::model::{
+    MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, check_shapes,
+};
+use protocol::{Diagnostics, ModelKind};
+use rayon::prelude::*;
+
+/// The constitutive law of a conformation model.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Law {
+    /// UCM / Oldroyd-B, one mode.
+    Ucm(UcmParams),
+    /// Rolie-Poly with stretch, one or more modes.
+    RoliePoly(RoliePolyParams),
+    /// Non-stretching Rolie-Poly.
+    RoliePolyNonstretch(RoliePolyParams),
+}
+
+impl Law {
+    fn modes(&self) -> usize {
+        match self {
+            Law::Ucm(_) => 1,
+            Law::RoliePoly(p) | Law::RoliePolyNonstretch(p) => p.modes.len(),
+        }
+    }
+
+    fn modulus(&self, k: usize) -> Real {
+        match self {
+            Law::Ucm(p) => p.g,
+            Law::RoliePoly(p) | Law::RoliePolyNonstretch(p) => p.modes[k].g,
+        }
+    }
+
+    /// Relax mode k over `dt` at fixed κ (κ enters only the non-stretching law).
+    fn relax(&self, k: usize, a: &Mat3, kappa: &Mat3, dt: Real) -> Mat3 {
+        match self {
+            Law::Ucm(p) => p.relax(a, dt),
+            Law::RoliePoly(p) => {
+                let m = &p.modes[k];
+                let k1 = p.rhs_stretch(m, a);
+                let a1 = a + k1 * dt;
+                let k2 = p.rhs_stretch(m, &a1);
+                a + (k1 + k2) * (0.5 * dt)
+            }
+            Law::RoliePolyNonstretch(p) => {
+                let m = &p.modes[k];
+                let k1 = p.rhs_nonstretch(m, a, kappa);
+                let a1 = a + k1 * dt;
+                let k2 = p.rhs_nonstretch(m, &a1, kappa);
+                a + (k1 + k2) * (0.5 * dt)
+            }
+        }
+    }
+}
+
+/// A conformation tensor per particle and mode.
+pub struct ConformationModel {
+    kind: ModelKind,
+    law: Law,
+    first: usize,
+    count: usize,
+    /// A, particle-major: a[p * modes + k].
+    a: Vec<Mat3>,
+}
+
+impl ConformationModel {
+    /// Equilibrium state A = I for `count` particles starting at `first`.
+    pub fn new(kind: ModelKind, law: Law, first: usize, count: usize) -> Self {
+        let a = vec![Mat3::identity(); count * law.modes()];
+        ConformationModel { kind, law, first, count, a }
+    }
+
+    /// The conformation tensors (particle-major, modes inner).
+    pub fn tensors(&self) -> &[Mat3] {
+        &self.a
+    }
+
+    fn stress_of(&self, p: usize) -> Mat3 {
+        let nm = self.law.modes();
+        (0..nm).fold(Mat3::zeros(), |s, k| {
+            s + (self.a[p * nm + k] - Mat3::identity()) * self.law.modulus(k)
+        })
+    }
+}
+
+/// Smallest eigenvalue of a symmetric 3×3 matrix, fast for the 2D case (xz = yz = 0).
+pub fn min_eigenvalue(a: &Mat3) -> Real {
+    if a[(0, 2)] == 0.0 && a[(1, 2)] == 0.0 && a[(2, 0)] == 0.0 && a[(2, 1)] == 0.0 {
+        let (p, q, r) = (a[(0, 0)], a[(1, 1)], 0.5 * (a[(0, 1)] + a[(1, 0)]));
+        let mean = 0.5 * (p + q);
+        let rad = (0.25 * (p - q) * (p - q) + r * r).sqrt();
+        (mean - rad).min(a[(2, 2)])
+    } else {
+        a.symmetric_eigenvalues().min()
+    }
+}
+
+impl MicroModel for ConformationModel {
+    fn kind(&self) -> ModelKind {
+        self.kind
+    }
+    fn first(&self) -> usize {
+        self.first
+    }
+    fn count(&self) -> usize {
+        self.count
+    }
+
+    fn advance(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), MicroError> {
+        check_shapes(self.count, kappa, sigma)?;
+        let nm = self.law.modes();
+        let law = &self.law;
+        let (kind, first, dt) = (self.kind, self.first, ctx.dt);
+        self.a
+            .par_chunks_mut(nm)
+            .zip(kappa.par_iter())
+            .zip(sigma.par_iter_mut())
+            .enumerate()
+            .try_for_each(|(p, ((a, k), s))| {
+                let particle = first + p;
+                if !k.iter().all(|x| x.is_finite()) {
+                    return Err(MicroError::NonFinite { model: kind, particle, step: ctx.step, what: "κ" });
+                }
+                let e = deformation_step(k, dt);
+                let mut stress = Mat3::zeros();
+                for (m, am) in a.iter_mut().enumerate() {
+                    let half = law.relax(m, am, k, 0.5 * dt);
+                    let deformed = e * half * e.transpose();
+                    let mut next = law.relax(m, &deformed, k, 0.5 * dt);
+                    next = 0.5 * (next + next.transpose());
+                    let lmin = min_eigenvalue(&next);
+                    if !lmin.is_finite() || !next.iter().all(|x| x.is_finite()) {
+                        return Err(MicroError::NonFinite {
+                            model: kind,
+                            particle,
+                            step: ctx.step,
+                            what: "conformation tensor",
+                        });
+                    }
+                    if lmin <= 0.0 {
+                        return Err(MicroError::NotPositiveDefinite {
+                            model: kind,
+                            particle,
+                            step: ctx.step,
+                            value: lmin,
+                        });
+                    }
+                    *am = next;
+                    stress += (next - Mat3::identity()) * law.modulus(m);
+                }
+                *s = stress;
+                Ok(())
+            })
+    }
+
+    fn eta0(&self) -> Real {
+        match &self.law {
+            Law::Ucm(p) => p.g * p.lambda,
+            Law::RoliePoly(p) | Law::RoliePolyNonstretch(p) => p.eta0(),
+        }
+    }
+
+    fn relaxation_times(&self) -> RelaxationTimes {
+        match &self.law {
+            Law::Ucm(p) => RelaxationTimes { tau_d: p.lambda, tau_r: 0.0 },
+            Law::RoliePoly(p) => p.relaxation_times(true),
+            Law::RoliePolyNonstretch(p) => p.relaxation_times(false),
+        }
+    }
+
+    fn stress(&self, sigma: &mut [Mat3]) {
+        for (p, s) in sigma.iter_mut().enumerate().take(self.count) {
+            *s = self.stress_of(p);
+        }
+    }
+
+    fn diagnostics(&self, out: &mut [Diagnostics]) {
+        let nm = self.law.modes();
+        let gsum: Real = (0..nm).map(|k| self.law.modulus(k)).sum();
+        for (p, d) in out.iter_mut().enumerate().take(self.count) {
+            let w = (0..nm).fold(Mat3::zeros(), |w, k| w + self.a[p * nm + k] * self.law.modulus(k))
+                / gsum;
+            *d = Diagnostics { w: sym_to_array(&w), ..Diagnostics::default() };
+        }
+    }
+
+    fn export_state(&self) -> ModelState {
+        ModelState {
+            model: self.kind,
+            first: self.first,
+            count: self.count,
+            payload: StatePayload::Conformation(self.a.iter().map(sym_to_array).collect()),
+        }
+    }
+
+    fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
+        if state.first != self.first || state.count != self.count {
+            return Err(MicroError::Import(format!(
+                "state holds particles {}..{}, model holds {}..{}",
+                state.first,
+                state.first + state.count,
+                self.first,
+                self.first + self.count
+            )));
+        }
+        let nm = self.law.modes();
+        match &state.payload {
+            StatePayload::Conformation(a) if a.len() == self.count * nm => {
+                self.a = a.iter().map(sym_from_array).collect();
+                Ok(())
+            }
+            // One tensor per particle: start every mode from it.
+            StatePayload::Conformation(a) if a.len() == self.count => {
+                self.a = a.iter().flat_map(|t| std::iter::repeat_n(sym_from_array(t), nm)).collect();
+                Ok(())
+            }
+            StatePayload::None => {
+                self.a.fill(Mat3::identity());
+                Ok(())
+            }
+            _ => Err(MicroError::Import(format!(
+                "{} cannot start from a {} state of this shape",
+                self.kind, state.model
+            ))),
+        }
+    }
+}

@@ -1,0 +1,100 @@
+//! Newtonian micro model: σ(p) = η0(p) (κ + κᵀ); no micro state.
+//! A Newtonian scene needs no workers: the macro solver evaluates it in-process.
+
+use super::positive;
+use crate::math::{Mat3, Real};
+use crate::model::{
+    MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, check_shapes,
+};
+use protocol::{Diagnostics, ModelKind};
+use serde::{Deserialize, Serialize};
+
+/// Newtonian parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct NewtonianParams {
+    /// Viscosity η0(p) (σe τe), > 0. The macro flow does not depend on it (SPEC §2).
+    #[serde(default = "one")]
+    pub eta0: Real,
+}
+
+fn one() -> Real {
+    1.0
+}
+
+impl Default for NewtonianParams {
+    fn default() -> Self {
+        NewtonianParams { eta0: 1.0 }
+    }
+}
+
+impl NewtonianParams {
+    /// Range checks.
+    pub fn validate(&self) -> Result<(), MicroError> {
+        positive("eta0", self.eta0)
+    }
+}
+
+/// The Newtonian model over a particle range.
+pub struct Newtonian {
+    params: NewtonianParams,
+    first: usize,
+    count: usize,
+    last: Vec<Mat3>,
+}
+
+impl Newtonian {
+    /// A Newtonian model for particles `first .. first + count`.
+    pub fn new(params: NewtonianParams, first: usize, count: usize) -> Self {
+        Newtonian { params, first, count, last: vec![Mat3::zeros(); count] }
+    }
+}
+
+impl MicroModel for Newtonian {
+    fn kind(&self) -> ModelKind {
+        ModelKind::Newtonian
+    }
+    fn first(&self) -> usize {
+        self.first
+    }
+    fn count(&self) -> usize {
+        self.count
+    }
+    fn advance(&mut self, ctx: &StepCtx, kappa: &[Mat3], sigma: &mut [Mat3]) -> Result<(), MicroError> {
+        check_shapes(self.count, kappa, sigma)?;
+        for (p, (k, s)) in kappa.iter().zip(sigma.iter_mut()).enumerate() {
+            if !k.iter().all(|x| x.is_finite()) {
+                return Err(MicroError::NonFinite {
+                    model: ModelKind::Newtonian,
+                    particle: self.first + p,
+                    step: ctx.step,
+                    what: "κ",
+                });
+            }
+            *s = (k + k.transpose()) * self.params.eta0;
+        }
+        self.last.copy_from_slice(sigma);
+        Ok(())
+    }
+    fn eta0(&self) -> Real {
+        self.params.eta0
+    }
+    fn relaxation_times(&self) -> RelaxationTimes {
+        RelaxationTimes { tau_d: 0.0, tau_r: 0.0 }
+    }
+    fn stress(&self, sigma: &mut [Mat3]) {
+        sigma[..self.count].copy_from_slice(&self.last);
+    }
+    fn diagnostics(&self, out: &mut [Diagnostics]) {
+        out.iter_mut().take(self.count).for_each(|d| *d = Diagnostics::default());
+    }
+    fn export_state(&self) -> ModelState {
+        ModelState { model: ModelKind::Newtonian, first: self.first, count: self.count, payload: StatePayload::None }
+    }
+    fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
+        if state.count != self.count {
+            return Err(MicroError::Import(format!("state holds {} particles, model {}", state.count, self.count)));
+        }
+        Ok(())
+    }
+}
