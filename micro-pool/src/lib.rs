@@ -9,6 +9,7 @@
 pub mod math;
 pub mod model;
 pub mod models;
+pub mod rheo;
 pub mod rng;
 
 pub use model::{MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx};

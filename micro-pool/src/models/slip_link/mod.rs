@@ -1,47 +1,536 @@
-//! Doi–Takimoto dual slip-link model (SPEC §3). Not implemented yet: see issue 4.
+//! Doi–Takimoto dual slip-link model (SPEC §3): per fluid particle an ensemble of Np
+//! chains whose slip-links pair chains of the same particle.
+//!
+//! The rules are SPEC §3 steps 1–5 (the published method is in [`doi_takimoto`]). Every
+//! choice SPEC §3.1 leaves open, and why:
+//!
+//! - **Z counts slip-links**; a chain with Z links has Z − 1 strands and two free ends
+//!   (the reference numbers of SPEC §3.1 count the same way).
+//! - **New end strand**: when an end exceeds `a-create` (default 4/3 a: the value that
+//!   reproduces the paper's ⟨Z⟩eq = 8.0 ± 2.4; 1 a is the paper's literal rule), a strand
+//!   of length `a-create` and isotropic random direction is put next to that end and the
+//!   end shortens by `a-create` (L conserved, stress-neutral on average); repeated while
+//!   the end is longer.
+//! - **Partner of a new link**: another chain (never the same one) with probability ∝ its
+//!   whole contour length L (strands and ends), drawn by rejection against the largest L
+//!   of the step (exact fallback after 64 rejections); only chains with at least one
+//!   strand qualify (the rule "then a strand ∝ its length" needs one). Then a strand of it
+//!   ∝ strand length, split at a uniform fraction x into x r and (1 − x) r: the partner's
+//!   L and stress are unchanged. If no chain qualifies the creation waits a step.
+//! - **End removal** (end < 0): the end link goes, the end takes its strand
+//!   (s += |r_1|), repeated while negative; its partner is removed too (constraint
+//!   release): an end link of the partner gives its strand to that end, an inner link
+//!   merges its two strands, r_j + r_{j+1}. The merge **leaves the ends alone** by default
+//!   (the −(L − L0)/τR term restores L; this is the setting the SPEC §3.1 reference
+//!   numbers use); `cr-defect-to-ends = true` gives each end half the triangle defect.
+//! - **A chain with no slip-link** splits its contour equally between its two ends and
+//!   re-hooks as usual; a link created on such a chain has no neighbour to open a strand
+//!   to, so the `a-create` its end gives up goes to the other end (L conserved).
+//! - **Order within a step**: the continuous update (eqs 5–7) of all chains first, then the
+//!   events chain by chain in index order, each chain's events looped until its ends lie
+//!   in [0, a-create]. A chain whose ends a CR step pushed past a-create after its own turn
+//!   is resolved on the next step. The OU drift −(L − L0)Δt/τR uses L after the affine
+//!   step (a difference of O(Δt²) from the pre-step L).
+//! - **Stress** (eq 8): σ(p) = ⟨Σ_k r_k r_kᵀ/(a|r_k|)⟩ averaged **per chain** (σe);
+//!   divide by Z0 for the per-entanglement normalisation. What is passed on is relative
+//!   to equilibrium: the isotropic equilibrium value σ_eq I is subtracted, σ_eq =
+//!   ⟨Σ_k|r_k|⟩eq/3 per chain (an isotropic ensemble has ⟨r rᵀ/|r|⟩ = |r| I/3). σ_eq is
+//!   measured per parameter set (cache file `data/slip_link_cache.json`, key
+//!   `sigma-eq`), or given as `sigma-eq`; without either it falls back to
+//!   (Z0 − a-create)/3 (ends average a-create/2 each), good to a few per cent. A constant
+//!   isotropic part does not move the flow (∇·(cI) = 0); only the flow-induced part does.
+//! - **Diagnostics**: W = ⟨R Rᵀ⟩ with R = Σ_k r_k the end-to-end vector of the primitive
+//!   path between the two end links (the free ends carry no direction); `s_head` is the
+//!   mean free-end length over both ends (same distribution by symmetry); n(s/L) bins the
+//!   slip-link positions s_j = s_head + Σ_{k<j}|r_k| over s/L ∈ [0, 1], divided by
+//!   Np ⟨L⟩/M so that Σ_b n_b ⟨L⟩/M = ⟨Z⟩; `hooking_rate` counts end creations whose link
+//!   (the pair) survives `hook-survival` (default 1 τe), per chain per τe since the previous
+//!   report: raw creations at small Δt are mostly immediate re-crossings whose number
+//!   grows like Δt^-1/2 (SPEC §3.1).
+//! - **Storage and precision**: strand vectors in f32 in the particle's reference frame
+//!   (u = F r, F in f64, rebased when max|F − I| > 0.25): see [`doi_takimoto`]. A new,
+//!   split or merged strand is rounded to f32 once; the flow never rounds small affine
+//!   increments away.
+//! - **Randomness**: one stream per particle per step, `rng::stream(seed, DOMAIN_STEP,
+//!   particle, step)`, drawn in a fixed order (two normals per chain in index order, then
+//!   the events); the initial state from `DOMAIN_INIT`. Results do not depend on threads
+//!   or on how particles are split.
+//! - **Initial state** (SPEC §3.1): round(Z0) strands of length a per chain, random
+//!   directions, ends uniform in (0, a), random pairing across chains; it must be
+//!   equilibrated (several τd at κ = 0) before use.
+//! - **Model-neutral import**: `StatePayload::None` restarts from the initial state;
+//!   `StatePayload::Conformation(A)` deforms the ensemble the model holds (assumed in
+//!   equilibrium) affinely by F = A^{1/2}, so that its W becomes A W_eq.
 
-use crate::math::Real;
-use crate::model::{MicroError, MicroModel, RelaxationTimes};
+pub mod doi_takimoto;
+
+use crate::math::{Mat3, Real, deformation_step};
+use crate::model::{
+    MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, check_shapes,
+};
+use crate::rng::{DOMAIN_INIT, DOMAIN_STEP, stream};
+use doi_takimoto::{Consts, Ensemble};
+use protocol::{Diagnostics, ModelKind, NS_BINS};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::sync::Mutex;
 
-/// Slip-link parameters.
+/// Slip-link parameters (the `[model]` table with `name = "slip-link"`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub struct SlipLinkParams {
-    /// Equilibrium number of strands per chain Z0.
+    /// Equilibrium number of strands per chain Z0 (L0 = Z0 a, τR = Z0² τe, τd0 = 3 Z0³ τe).
     pub z0: Real,
-    /// Chains per fluid particle Np.
+    /// Chains per fluid particle Np, ≥ 2.
     pub chains: usize,
     /// Length of a newly created end strand, in a (default 4/3: SPEC §3.1).
     #[serde(default = "default_a_create")]
     pub a_create: Real,
+    /// Give each end half of the CR merge defect (default false: ends left alone).
+    #[serde(default)]
+    pub cr_defect_to_ends: bool,
+    /// A hooking counts in the reported rate once its link has lived this long (τe).
+    #[serde(default = "default_survival")]
+    pub hook_survival: Real,
+    /// Isotropic equilibrium stress per chain to subtract (σe); default: cache or estimate.
+    #[serde(default)]
+    pub sigma_eq: Option<Real>,
+    /// η0(p) per chain (σe τe); default: the measured cache value.
+    #[serde(default)]
+    pub eta0: Option<Real>,
+    /// Longest relaxation time τd (τe); default: the measured cache value.
+    #[serde(default)]
+    pub tau_d: Option<Real>,
 }
 
 fn default_a_create() -> Real {
     4.0 / 3.0
 }
 
+fn default_survival() -> Real {
+    1.0
+}
+
+/// One measured parameter set in the cache file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct CacheEntry {
+    /// Z0.
+    pub z0: Real,
+    /// a-create.
+    pub a_create: Real,
+    /// CR defect to ends.
+    #[serde(default)]
+    pub cr_defect_to_ends: bool,
+    /// σ_eq per chain (σe) and its standard error.
+    pub sigma_eq: Option<[Real; 2]>,
+    /// η0(p) per chain (σe τe) and its standard error.
+    pub eta0: Option<[Real; 2]>,
+    /// τd (τe) and its standard error.
+    pub tau_d: Option<[Real; 2]>,
+    /// The command that measured it.
+    #[serde(default)]
+    pub command: String,
+    /// The statistics behind it.
+    #[serde(default)]
+    pub statistics: String,
+}
+
+/// The committed cache of measured model constants (`micro-pool/data/slip_link_cache.json`).
+pub fn cache() -> Vec<CacheEntry> {
+    serde_json::from_str(include_str!("../../../data/slip_link_cache.json"))
+        .expect("slip_link_cache.json parses")
+}
+
 impl SlipLinkParams {
+    /// Parameters with every default.
+    pub fn new(z0: Real, chains: usize) -> Self {
+        SlipLinkParams {
+            z0,
+            chains,
+            a_create: default_a_create(),
+            cr_defect_to_ends: false,
+            hook_survival: default_survival(),
+            sigma_eq: None,
+            eta0: None,
+            tau_d: None,
+        }
+    }
+
     /// Range checks.
     pub fn validate(&self) -> Result<(), MicroError> {
+        if !(self.z0.is_finite() && self.z0 >= 1.0 && self.z0 <= 200.0) {
+            return Err(MicroError::Param {
+                key: "z0",
+                value: format!("{}", self.z0),
+                allowed: "must lie in [1, 200]",
+            });
+        }
+        if self.chains < 2 || self.chains > 60_000 {
+            return Err(MicroError::Param {
+                key: "chains",
+                value: format!("{}", self.chains),
+                allowed: "must lie in [2, 60000] (slip-links pair different chains)",
+            });
+        }
+        if !(self.a_create.is_finite() && self.a_create > 0.0 && self.a_create <= self.z0) {
+            return Err(MicroError::Param {
+                key: "a-create",
+                value: format!("{}", self.a_create),
+                allowed: "must lie in (0, z0]",
+            });
+        }
+        super::positive("hook-survival", self.hook_survival)?;
+        for (key, v) in [("eta0", self.eta0), ("tau-d", self.tau_d)] {
+            if let Some(v) = v {
+                super::positive(key, v)?;
+            }
+        }
+        if let Some(v) = self.sigma_eq
+            && !v.is_finite()
+        {
+            return Err(MicroError::Param {
+                key: "sigma-eq",
+                value: format!("{v}"),
+                allowed: "must be finite",
+            });
+        }
         Ok(())
     }
-    /// η0(p) (σe τe).
-    pub fn eta0(&self) -> Real {
-        Real::NAN
+
+    /// The cache entry for these parameters, if measured.
+    pub fn cached(&self) -> Option<CacheEntry> {
+        cache().into_iter().find(|e| {
+            (e.z0 - self.z0).abs() < 1e-9
+                && (e.a_create - self.a_create).abs() < 1e-6
+                && e.cr_defect_to_ends == self.cr_defect_to_ends
+        })
     }
-    /// Relaxation times.
+
+    /// σ_eq per chain (σe): given, cached, or (Z0 − a-create)/3.
+    pub fn sigma_eq(&self) -> Real {
+        self.sigma_eq
+            .or_else(|| self.cached().and_then(|e| e.sigma_eq.map(|v| v[0])))
+            .unwrap_or((self.z0 - self.a_create) / 3.0)
+    }
+
+    /// η0(p) per chain (σe τe): given or cached; NaN when neither (measure it with
+    /// `mss rheo shear`).
+    pub fn eta0(&self) -> Real {
+        self.eta0
+            .or_else(|| self.cached().and_then(|e| e.eta0.map(|v| v[0])))
+            .unwrap_or(Real::NAN)
+    }
+
+    /// Relaxation times: τd given or cached (NaN when neither), τR = Z0² τe.
     pub fn relaxation_times(&self) -> RelaxationTimes {
-        RelaxationTimes { tau_d: Real::NAN, tau_r: self.z0 * self.z0 }
+        let tau_d = self
+            .tau_d
+            .or_else(|| self.cached().and_then(|e| e.tau_d.map(|v| v[0])))
+            .unwrap_or(Real::NAN);
+        RelaxationTimes {
+            tau_d,
+            tau_r: self.z0 * self.z0,
+        }
+    }
+
+    /// The step constants.
+    pub fn consts(&self) -> Consts {
+        let l0 = self.z0;
+        let tau_d0 = 3.0 * self.z0.powi(3);
+        Consts {
+            l0,
+            inv_tau_r: 1.0 / (self.z0 * self.z0),
+            z0: self.z0,
+            dc: l0 * l0 / (std::f64::consts::PI.powi(2) * tau_d0),
+            a_create: self.a_create,
+            defect_to_ends: self.cr_defect_to_ends,
+            survival: self.hook_survival,
+            sigma_eq: self.sigma_eq(),
+        }
     }
 }
 
-/// Build a slip-link model.
+/// Build a slip-link model holding particles `first .. first + count` in the initial
+/// state of SPEC §3.1 (equilibrate it before use).
 pub fn build(
-    _p: &SlipLinkParams,
-    _first: usize,
-    _count: usize,
-    _seed: u64,
+    p: &SlipLinkParams,
+    first: usize,
+    count: usize,
+    seed: u64,
 ) -> Result<Box<dyn MicroModel>, MicroError> {
-    Err(MicroError::Param { key: "name", value: "slip-link".into(), allowed: "the slip-link model is not implemented yet" })
+    p.validate()?;
+    Ok(Box::new(SlipLink::new(p.clone(), first, count, seed)))
 }
+
+/// Report marks for the "since the previous report" hooking rate.
+#[derive(Debug, Clone, Copy, Default)]
+struct Mark {
+    hooks: u64,
+    time: Real,
+}
+
+/// Slip-link ensembles for a contiguous particle range.
+pub struct SlipLink {
+    params: SlipLinkParams,
+    consts: Consts,
+    first: usize,
+    seed: u64,
+    ens: Vec<Ensemble>,
+    marks: Mutex<Vec<Mark>>,
+}
+
+const MAGIC: &[u8; 8] = b"MSSSL001";
+
+impl SlipLink {
+    /// The initial state for particles `first .. first + count`, each drawn from its own
+    /// `(seed, DOMAIN_INIT, particle)` stream.
+    pub fn new(params: SlipLinkParams, first: usize, count: usize, seed: u64) -> Self {
+        let consts = params.consts();
+        let ens = Self::initial(&params, first, count, seed);
+        SlipLink {
+            params,
+            consts,
+            first,
+            seed,
+            ens,
+            marks: Mutex::new(vec![Mark::default(); count]),
+        }
+    }
+
+    fn initial(params: &SlipLinkParams, first: usize, count: usize, seed: u64) -> Vec<Ensemble> {
+        let z0s = params.z0.round().max(1.0) as usize;
+        (0..count)
+            .into_par_iter()
+            .map(|p| {
+                let mut rng = stream(seed, DOMAIN_INIT, (first + p) as u64, 0);
+                Ensemble::initial(params.chains, z0s, &mut rng)
+            })
+            .collect()
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &SlipLinkParams {
+        &self.params
+    }
+
+    /// The ensembles, one per particle.
+    pub fn ensembles(&self) -> &[Ensemble] {
+        &self.ens
+    }
+
+    /// Mutable ensembles (rheology drivers, tests).
+    pub fn ensembles_mut(&mut self) -> &mut [Ensemble] {
+        &mut self.ens
+    }
+
+    /// Heap bytes of the state per chain.
+    pub fn bytes_per_chain(&self) -> Real {
+        let b: usize = self
+            .ens
+            .iter()
+            .map(|e| e.heap_bytes() + std::mem::size_of::<Ensemble>())
+            .sum();
+        b as Real / (self.ens.len() * self.params.chains).max(1) as Real
+    }
+
+    fn encode(&self) -> Vec<u8> {
+        let mut out = MAGIC.to_vec();
+        let body = bincode::serde::encode_to_vec(&self.ens, bincode::config::standard())
+            .expect("ensembles encode");
+        out.extend_from_slice(&(self.params.chains as u64).to_le_bytes());
+        out.extend_from_slice(&body);
+        out
+    }
+
+    fn decode(&self, bytes: &[u8]) -> Result<Vec<Ensemble>, MicroError> {
+        if bytes.len() < 16 || &bytes[..8] != MAGIC {
+            return Err(MicroError::Import(
+                "not a slip-link state (bad magic)".into(),
+            ));
+        }
+        let np = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
+        if np != self.params.chains {
+            return Err(MicroError::Import(format!(
+                "state has {np} chains per particle, model {}",
+                self.params.chains
+            )));
+        }
+        let (ens, _): (Vec<Ensemble>, usize) =
+            bincode::serde::decode_from_slice(&bytes[16..], bincode::config::standard())
+                .map_err(|e| MicroError::Import(format!("slip-link state: {e}")))?;
+        Ok(ens)
+    }
+}
+
+impl MicroModel for SlipLink {
+    fn kind(&self) -> ModelKind {
+        ModelKind::SlipLink
+    }
+    fn first(&self) -> usize {
+        self.first
+    }
+    fn count(&self) -> usize {
+        self.ens.len()
+    }
+
+    fn advance(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), MicroError> {
+        check_shapes(self.ens.len(), kappa, sigma)?;
+        let (first, seed, k) = (self.first, self.seed, self.consts);
+        self.ens
+            .par_iter_mut()
+            .zip(kappa.par_iter().zip(sigma.par_iter_mut()))
+            .enumerate()
+            .try_for_each(|(p, (e, (kap, s)))| {
+                let particle = first + p;
+                if !kap.iter().all(|x| x.is_finite()) {
+                    return Err(MicroError::NonFinite {
+                        model: ModelKind::SlipLink,
+                        particle,
+                        step: ctx.step,
+                        what: "κ",
+                    });
+                }
+                let moved = kap.iter().any(|x| *x != 0.0);
+                let ef = if moved {
+                    deformation_step(kap, ctx.dt)
+                } else {
+                    Mat3::identity()
+                };
+                let mut rng = stream(seed, DOMAIN_STEP, particle as u64, ctx.step);
+                *s = e.step(&ef, moved, ctx.dt, &k, &mut rng);
+                if !s.iter().all(|x| x.is_finite()) {
+                    return Err(MicroError::NonFinite {
+                        model: ModelKind::SlipLink,
+                        particle,
+                        step: ctx.step,
+                        what: "stress",
+                    });
+                }
+                Ok(())
+            })
+    }
+
+    fn eta0(&self) -> Real {
+        self.params.eta0()
+    }
+
+    fn relaxation_times(&self) -> RelaxationTimes {
+        self.params.relaxation_times()
+    }
+
+    fn stress(&self, sigma: &mut [Mat3]) {
+        for (s, e) in sigma.iter_mut().zip(&self.ens) {
+            *s = e.raw_stress() - Mat3::identity() * self.consts.sigma_eq;
+        }
+    }
+
+    fn diagnostics(&self, out: &mut [Diagnostics]) {
+        let mut marks = self.marks.lock().expect("marks lock");
+        let np = self.params.chains as Real;
+        for ((d, e), mark) in out.iter_mut().zip(&self.ens).zip(marks.iter_mut()) {
+            let mut ns = [0.0; NS_BINS];
+            let (z, w, send, l) = e.observe(&mut ns);
+            let c = e.counters();
+            let dt = c.time - mark.time;
+            let rate = if dt > 0.0 {
+                (c.hooks_survived - mark.hooks) as Real / (np * dt)
+            } else {
+                0.0
+            };
+            *mark = Mark {
+                hooks: c.hooks_survived,
+                time: c.time,
+            };
+            *d = Diagnostics {
+                z_mean: z,
+                w: crate::math::sym_to_array(&w),
+                s_head: send,
+                contour: l,
+                hooking_rate: rate,
+                n_s: ns,
+            };
+        }
+    }
+
+    fn export_state(&self) -> ModelState {
+        ModelState {
+            model: ModelKind::SlipLink,
+            first: self.first,
+            count: self.ens.len(),
+            payload: StatePayload::Native(self.encode()),
+        }
+    }
+
+    fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
+        if state.first != self.first || state.count != self.ens.len() {
+            return Err(MicroError::Import(format!(
+                "state holds particles {}..{}, model holds {}..{}",
+                state.first,
+                state.first + state.count,
+                self.first,
+                self.first + self.ens.len()
+            )));
+        }
+        match (&state.payload, state.model) {
+            (StatePayload::Native(bytes), ModelKind::SlipLink) => {
+                let ens = self.decode(bytes)?;
+                if ens.len() != self.ens.len() {
+                    return Err(MicroError::Import(format!(
+                        "state holds {} ensembles for {} particles",
+                        ens.len(),
+                        state.count
+                    )));
+                }
+                for (i, e) in ens.iter().enumerate() {
+                    e.check().map_err(|m| {
+                        MicroError::Import(format!("particle {}: {m}", self.first + i))
+                    })?;
+                }
+                self.ens = ens;
+            }
+            (StatePayload::None, _) => {
+                self.ens = Self::initial(&self.params, self.first, self.ens.len(), self.seed);
+            }
+            (StatePayload::Conformation(a), _) if a.len() == self.ens.len() => {
+                for (i, (e, t)) in self.ens.iter_mut().zip(a).enumerate() {
+                    let m = crate::math::sym_from_array(t);
+                    let eig = m.symmetric_eigen();
+                    if eig.eigenvalues.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
+                        return Err(MicroError::Import(format!(
+                            "conformation of particle {} is not positive definite",
+                            self.first + i
+                        )));
+                    }
+                    let sq = eig.eigenvectors
+                        * Mat3::from_diagonal(&eig.eigenvalues.map(|l| l.sqrt()))
+                        * eig.eigenvectors.transpose();
+                    e.deform(&sq);
+                }
+            }
+            _ => {
+                return Err(MicroError::Import(format!(
+                    "slip-link cannot start from a {} state of this shape",
+                    state.model
+                )));
+            }
+        }
+        *self.marks.lock().expect("marks lock") = self
+            .ens
+            .iter()
+            .map(|e| Mark {
+                hooks: e.counters().hooks_survived,
+                time: e.counters().time,
+            })
+            .collect();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,955 @@
+// Doi & Takimoto, Phil. Trans. R. Soc. A 361 (2003) 641 (dual slip-link model), in the form of
+// Sato, Harada & Taniguchi, Macromolecules 52 (2019): eqs 5 (contour length), 6–7 (ends), 8 (stress).
+//! One fluid particle's ensemble of slip-link chains and its time step (SPEC §3, §3.1).
+//!
+//! # Storage
+//!
+//! Everything lives in a few flat `Vec`s per particle (no per-chain allocation):
+//!
+//! - per chain: the number of slip-links `nl`, the free-end lengths `sh`, `st` (f64) and
+//!   the cached primitive-path length of its strands `lsum` = Σ|r_k| (f64);
+//! - strand vectors in f32, chain-major blocks of `cap` slots, structure of arrays inside
+//!   a block (x[cap], y[cap], z[cap]) so the strand pass runs over lanes; unused slots are
+//!   kept at zero;
+//! - per slip-link a `u16` pair tag (`cap` slots per chain); `pair[tag]` holds the two
+//!   chains of that entanglement, `gen[tag]` a generation counter bumped when the pair
+//!   dies (for the survival-filtered hooking rate), `free` the unused tags.
+//!
+//! Strand vectors are stored in the *reference frame* of the particle: the physical strand
+//! is u = F r with F (f64) the deformation accumulated since the last rebase. The affine
+//! step (SPEC §3 step 1) is then exact and costs only F ← exp(κΔt) F, the strand data is
+//! read but not written in a step, and f32 storage loses no small increments: a strand is
+//! rounded to f32 only when it is created, split, merged or rebased (F applied to all
+//! strands and reset to I when max|F − I| > [`REBASE`]). Splits and merges are linear, so
+//! they commute with F; a new strand of physical vector u is stored as F⁻¹ u.
+//!
+//! # Step (per particle, chains in index order, one RNG stream)
+//!
+//! 1. F ← exp(κΔt) F (and rebase if needed).
+//! 2. Strand pass (only when κ ≠ 0, or every [`REFRESH`] quiescent steps): per chain
+//!    lsum = Σ|F r_k| and the moment M = Σ r rᵀ/|F r| (reference frame); the stress is
+//!    F M Fᵀ. At κ = 0 nothing in the strands changes except by events, which update lsum
+//!    and M incrementally, so the pass is skipped.
+//! 3. Ends (eqs 5–7): L = lsum + sh + st (after the affine step), two normals per chain:
+//!    ΔL_na = −(L − L0)Δt/τR + sqrt(2a²Δt/(3Z0τe)) w_L,
+//!    sh += ½ΔL_na + sqrt(2DcΔt) w_s, st += ½ΔL_na − sqrt(2DcΔt) w_s.
+//! 4. Events, chain by chain: end removal while an end is negative (with constraint
+//!    release of the partner), creation while an end exceeds a_create (with partner
+//!    insertion). See the module docs of `slip_link` for every choice.
+//! 5. σ = F M Fᵀ / Np − σ_eq I (per-chain normalisation).
+
+use crate::math::{Mat3, Real};
+use crate::rng::Stream;
+use rand::{Rng, RngExt};
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// Lanes of the strand pass (the slot capacity is a multiple of it).
+pub const LANES: usize = 8;
+/// Rebase the reference frame when an entry of F − I exceeds this.
+pub const REBASE: Real = 0.25;
+/// Recompute lsum and M from the strands after this many quiescent (κ = 0) steps, so the
+/// incremental updates cannot drift.
+pub const REFRESH: u32 = 512;
+
+/// Constants of the step, derived once from the parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Consts {
+    /// L0 = Z0 a.
+    pub l0: Real,
+    /// 1/τR = 1/(Z0² τe).
+    pub inv_tau_r: Real,
+    /// Z0 (for the contour-length noise).
+    pub z0: Real,
+    /// Dc = L0²/(π² τd0), τd0 = 3 Z0³ τe.
+    pub dc: Real,
+    /// Length of a new end strand (a).
+    pub a_create: Real,
+    /// Give each end half of the CR merge defect (else the ends are left alone).
+    pub defect_to_ends: bool,
+    /// A hooking counts for the filtered rate once its link has lived this long (τe).
+    pub survival: Real,
+    /// Isotropic equilibrium stress per chain subtracted from σ (σe).
+    pub sigma_eq: Real,
+}
+
+/// A hooking waiting to prove it survives.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct Pending {
+    tag: u16,
+    gen_: u16,
+    born: Real,
+}
+
+/// Event counters of one particle (cumulative since the ensemble was made or imported).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Counters {
+    /// Simulated time (τe).
+    pub time: Real,
+    /// Every slip-link created at an end.
+    pub hooks_raw: u64,
+    /// Slip-links created at an end that lived at least the survival time.
+    pub hooks_survived: u64,
+    /// Slip-links removed at an end (the partner's removal not counted again).
+    pub dehooks: u64,
+    /// Σ over chains and steps of the non-affine contour change ΔL − ΔL_affine (a).
+    pub contour_gain: Real,
+    /// Σ of the CR merge triangle defects not given to the ends (a).
+    pub merge_defect: Real,
+}
+
+/// The chains of one fluid particle.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Ensemble {
+    np: usize,
+    cap: usize,
+    nl: Vec<u8>,
+    sh: Vec<Real>,
+    st: Vec<Real>,
+    lsum: Vec<Real>,
+    r: Vec<f32>,
+    tag: Vec<u16>,
+    pair: Vec<[u16; 2]>,
+    gen_: Vec<u16>,
+    free: Vec<u16>,
+    f: [Real; 9],
+    m: [Real; 6],
+    quiet: u32,
+    lmax: Real,
+    pending: VecDeque<Pending>,
+    counters: Counters,
+}
+
+#[inline]
+fn m3(f: &[Real; 9]) -> Mat3 {
+    Mat3::new(f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8])
+}
+
+#[inline]
+fn arr9(m: &Mat3) -> [Real; 9] {
+    [
+        m[(0, 0)],
+        m[(0, 1)],
+        m[(0, 2)],
+        m[(1, 0)],
+        m[(1, 1)],
+        m[(1, 2)],
+        m[(2, 0)],
+        m[(2, 1)],
+        m[(2, 2)],
+    ]
+}
+
+/// F r for a reference-frame strand.
+#[inline]
+fn apply(f: &[Real; 9], r: [Real; 3]) -> [Real; 3] {
+    [
+        f[0] * r[0] + f[1] * r[1] + f[2] * r[2],
+        f[3] * r[0] + f[4] * r[1] + f[5] * r[2],
+        f[6] * r[0] + f[7] * r[1] + f[8] * r[2],
+    ]
+}
+
+#[inline]
+fn norm(u: [Real; 3]) -> Real {
+    (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt()
+}
+
+/// Adds `w` × r rᵀ/|F r| to the moment M (xx, yy, zz, xy, xz, yz).
+#[inline]
+fn add_moment(m: &mut [Real; 6], r: [Real; 3], len: Real, w: Real) {
+    let s = w / len;
+    m[0] += s * r[0] * r[0];
+    m[1] += s * r[1] * r[1];
+    m[2] += s * r[2] * r[2];
+    m[3] += s * r[0] * r[1];
+    m[4] += s * r[0] * r[2];
+    m[5] += s * r[1] * r[2];
+}
+
+fn normal(rng: &mut Stream) -> Real {
+    StandardNormal.sample(rng)
+}
+
+/// A uniformly random unit vector.
+fn unit_vector(rng: &mut Stream) -> [Real; 3] {
+    let z: Real = 2.0 * rng.random::<Real>() - 1.0;
+    let phi: Real = std::f64::consts::TAU * rng.random::<Real>();
+    let s = (1.0 - z * z).max(0.0).sqrt();
+    [s * phi.cos(), s * phi.sin(), z]
+}
+
+impl Ensemble {
+    /// The initial state of SPEC §3.1: every chain `z0s` strands of length a with random
+    /// directions, ends uniform in (0, a), the slip-links paired at random across
+    /// different chains. (An odd total drops one link of the last chain.)
+    pub fn initial(np: usize, z0s: usize, rng: &mut Stream) -> Self {
+        assert!(np >= 2, "a slip-link ensemble needs at least 2 chains");
+        let nl0 = z0s + 1;
+        let cap = (nl0 + 2 * LANES).div_ceil(LANES) * LANES;
+        let mut e = Ensemble {
+            np,
+            cap,
+            nl: vec![0; np],
+            sh: vec![0.0; np],
+            st: vec![0.0; np],
+            lsum: vec![0.0; np],
+            r: vec![0.0; np * cap * 3],
+            tag: vec![0; np * cap],
+            pair: Vec::new(),
+            gen_: Vec::new(),
+            free: Vec::new(),
+            f: arr9(&Mat3::identity()),
+            m: [0.0; 6],
+            quiet: 0,
+            lmax: 0.0,
+            pending: VecDeque::new(),
+            counters: Counters::default(),
+        };
+        let mut slots: Vec<(u32, u32)> = Vec::with_capacity(np * nl0);
+        for c in 0..np {
+            let n = if c == np - 1 && (np * nl0) % 2 == 1 {
+                nl0 - 1
+            } else {
+                nl0
+            };
+            e.nl[c] = n as u8;
+            e.sh[c] = rng.random::<Real>();
+            e.st[c] = rng.random::<Real>();
+            for k in 0..n.saturating_sub(1) {
+                let u = unit_vector(rng);
+                e.set_strand(c, k, u);
+            }
+            for j in 0..n {
+                slots.push((c as u32, j as u32));
+            }
+        }
+        // Random pairing: shuffle, pair neighbours, then repair pairs within one chain by
+        // swapping partners with random other pairs.
+        for i in (1..slots.len()).rev() {
+            let j = (rng.next_u64() % (i as u64 + 1)) as usize;
+            slots.swap(i, j);
+        }
+        let npairs = slots.len() / 2;
+        assert!(
+            npairs <= u16::MAX as usize,
+            "too many slip-links per particle for u16 tags"
+        );
+        let mut guard = 0usize;
+        loop {
+            let mut clean = true;
+            for p in 0..npairs {
+                if slots[2 * p].0 == slots[2 * p + 1].0 {
+                    clean = false;
+                    let q = (rng.next_u64() % npairs as u64) as usize;
+                    if slots[2 * q].0 != slots[2 * p].0 && slots[2 * q + 1].0 != slots[2 * p].0 {
+                        slots.swap(2 * p + 1, 2 * q);
+                    }
+                }
+            }
+            if clean {
+                break;
+            }
+            guard += 1;
+            assert!(guard < 100_000, "cannot pair slip-links across chains");
+        }
+        for p in 0..npairs {
+            let (a, b) = (slots[2 * p], slots[2 * p + 1]);
+            e.tag[a.0 as usize * cap + a.1 as usize] = p as u16;
+            e.tag[b.0 as usize * cap + b.1 as usize] = p as u16;
+            e.pair.push([a.0 as u16, b.0 as u16]);
+            e.gen_.push(0);
+        }
+        e.refresh();
+        e
+    }
+
+    /// Chains in the ensemble.
+    pub fn chains(&self) -> usize {
+        self.np
+    }
+
+    /// Slot capacity per chain.
+    pub fn capacity(&self) -> usize {
+        self.cap
+    }
+
+    /// Event counters.
+    pub fn counters(&self) -> Counters {
+        self.counters
+    }
+
+    /// Heap bytes held by the ensemble.
+    pub fn heap_bytes(&self) -> usize {
+        self.nl.capacity()
+            + 8 * (self.sh.capacity() + self.st.capacity() + self.lsum.capacity())
+            + 4 * self.r.capacity()
+            + 2 * self.tag.capacity()
+            + 4 * self.pair.capacity()
+            + 2 * (self.gen_.capacity() + self.free.capacity())
+            + std::mem::size_of::<Pending>() * self.pending.capacity()
+    }
+
+    /// Number of slip-links of chain c.
+    pub fn links(&self, c: usize) -> usize {
+        self.nl[c] as usize
+    }
+
+    /// Free-end lengths (head, tail) of chain c.
+    pub fn ends(&self, c: usize) -> (Real, Real) {
+        (self.sh[c], self.st[c])
+    }
+
+    /// Cached Σ|r_k| of chain c.
+    pub fn cached_strand_length(&self, c: usize) -> Real {
+        self.lsum[c]
+    }
+
+    /// Contour length L of chain c.
+    pub fn contour(&self, c: usize) -> Real {
+        self.lsum[c] + self.sh[c] + self.st[c]
+    }
+
+    /// The deformation F of the reference frame.
+    pub fn deformation(&self) -> Mat3 {
+        m3(&self.f)
+    }
+
+    /// Pair tag of slip-link j of chain c.
+    pub fn link_tag(&self, c: usize, j: usize) -> u16 {
+        self.tag[c * self.cap + j]
+    }
+
+    /// The two chains of pair `tag`.
+    pub fn pair_chains(&self, tag: u16) -> [u16; 2] {
+        self.pair[tag as usize]
+    }
+
+    /// Physical strand vector k of chain c (F r).
+    pub fn strand(&self, c: usize, k: usize) -> [Real; 3] {
+        apply(&self.f, self.ref_strand(c, k))
+    }
+
+    #[inline]
+    fn ref_strand(&self, c: usize, k: usize) -> [Real; 3] {
+        let b = c * self.cap * 3;
+        [
+            self.r[b + k] as Real,
+            self.r[b + self.cap + k] as Real,
+            self.r[b + 2 * self.cap + k] as Real,
+        ]
+    }
+
+    #[inline]
+    fn put_ref(&mut self, c: usize, k: usize, r: [Real; 3]) {
+        let b = c * self.cap * 3;
+        self.r[b + k] = r[0] as f32;
+        self.r[b + self.cap + k] = r[1] as f32;
+        self.r[b + 2 * self.cap + k] = r[2] as f32;
+    }
+
+    /// Stores the physical vector u as strand k of chain c (reference frame F⁻¹ u).
+    fn set_strand(&mut self, c: usize, k: usize, u: [Real; 3]) {
+        let fi = m3(&self.f)
+            .try_inverse()
+            .expect("deformation is invertible");
+        let r = apply(&arr9(&fi), u);
+        self.put_ref(c, k, r);
+    }
+
+    /// |F r| of strand k of chain c, from its stored (rounded) components.
+    #[inline]
+    fn strand_len(&self, c: usize, k: usize) -> Real {
+        norm(self.strand(c, k))
+    }
+
+    /// The polymer stress per chain, Σ u uᵀ/|u| averaged over chains (σe), without the
+    /// equilibrium subtraction.
+    pub fn raw_stress(&self) -> Mat3 {
+        let m = &self.m;
+        let mm = Mat3::new(m[0], m[3], m[4], m[3], m[1], m[5], m[4], m[5], m[2]);
+        let f = m3(&self.f);
+        let s = (f * mm * f.transpose()) / self.np as Real;
+        // F M Fᵀ is symmetric in exact arithmetic; make it so in floating point.
+        (s + s.transpose()) * 0.5
+    }
+
+    /// Recomputes lsum and M from the strands (the strand pass, scalar reference).
+    fn refresh(&mut self) {
+        let mut m = [0.0; 6];
+        for c in 0..self.np {
+            let ns = (self.nl[c] as usize).saturating_sub(1);
+            let mut l = 0.0;
+            for k in 0..ns {
+                let r = self.ref_strand(c, k);
+                let len = norm(apply(&self.f, r));
+                l += len;
+                add_moment(&mut m, r, len, 1.0);
+            }
+            self.lsum[c] = l;
+        }
+        self.m = m;
+        self.quiet = 0;
+    }
+
+    /// The strand pass of a step: lsum per chain and M, in lanes of f32 from C = FᵀF.
+    fn strand_pass(&mut self) {
+        let f = m3(&self.f);
+        let cm = f.transpose() * f;
+        let c00 = cm[(0, 0)] as f32;
+        let c11 = cm[(1, 1)] as f32;
+        let c22 = cm[(2, 2)] as f32;
+        let c01 = (2.0 * cm[(0, 1)]) as f32;
+        let c02 = (2.0 * cm[(0, 2)]) as f32;
+        let c12 = (2.0 * cm[(1, 2)]) as f32;
+        let cap = self.cap;
+        let mut mt = [0.0f64; 6];
+        for (c, (chunk, lsum)) in self
+            .r
+            .chunks_exact(3 * cap)
+            .zip(self.lsum.iter_mut())
+            .enumerate()
+        {
+            let ns = (self.nl[c] as usize).saturating_sub(1);
+            let (xs, rest) = chunk.split_at(cap);
+            let (ys, zs) = rest.split_at(cap);
+            let mut acc = [[0.0f32; LANES]; 7];
+            let blocks = ns.div_ceil(LANES);
+            for b in 0..blocks {
+                let x: &[f32; LANES] = xs[b * LANES..(b + 1) * LANES].try_into().expect("lanes");
+                let y: &[f32; LANES] = ys[b * LANES..(b + 1) * LANES].try_into().expect("lanes");
+                let z: &[f32; LANES] = zs[b * LANES..(b + 1) * LANES].try_into().expect("lanes");
+                for i in 0..LANES {
+                    let (xx, yy, zz) = (x[i] * x[i], y[i] * y[i], z[i] * z[i]);
+                    let (xy, xz, yz) = (x[i] * y[i], x[i] * z[i], y[i] * z[i]);
+                    let n2 = c00 * xx + c11 * yy + c22 * zz + c01 * xy + c02 * xz + c12 * yz;
+                    // Unused slots are zero: max() keeps them at 0 · finite = 0.
+                    let inv = 1.0 / n2.max(1e-30).sqrt();
+                    acc[0][i] += n2 * inv;
+                    acc[1][i] += xx * inv;
+                    acc[2][i] += yy * inv;
+                    acc[3][i] += zz * inv;
+                    acc[4][i] += xy * inv;
+                    acc[5][i] += xz * inv;
+                    acc[6][i] += yz * inv;
+                }
+            }
+            let mut s = [0.0f32; 7];
+            for (sk, a) in s.iter_mut().zip(acc.iter()) {
+                *sk = a.iter().sum();
+            }
+            *lsum = s[0] as Real;
+            for k in 0..6 {
+                mt[k] += s[k + 1] as Real;
+            }
+        }
+        self.m = mt;
+        self.quiet = 0;
+    }
+
+    fn grow(&mut self) {
+        let old = self.cap;
+        let cap = old + LANES;
+        let mut r = vec![0.0f32; self.np * cap * 3];
+        let mut tag = vec![0u16; self.np * cap];
+        for c in 0..self.np {
+            for d in 0..3 {
+                let src = c * old * 3 + d * old;
+                let dst = c * cap * 3 + d * cap;
+                r[dst..dst + old].copy_from_slice(&self.r[src..src + old]);
+            }
+            tag[c * cap..c * cap + old].copy_from_slice(&self.tag[c * old..(c + 1) * old]);
+        }
+        self.r = r;
+        self.tag = tag;
+        self.cap = cap;
+    }
+
+    /// Opens strand slot k of chain c (shifting strands k.. up by one).
+    fn insert_strand_slot(&mut self, c: usize, k: usize) {
+        let ns = (self.nl[c] as usize).saturating_sub(1);
+        let cap = self.cap;
+        for d in 0..3 {
+            let b = c * cap * 3 + d * cap;
+            self.r.copy_within(b + k..b + ns, b + k + 1);
+        }
+    }
+
+    /// Removes strand slot k of chain c (shifting down, zeroing the vacated slot).
+    fn remove_strand_slot(&mut self, c: usize, k: usize) {
+        let ns = (self.nl[c] as usize).saturating_sub(1);
+        let cap = self.cap;
+        for d in 0..3 {
+            let b = c * cap * 3 + d * cap;
+            self.r.copy_within(b + k + 1..b + ns, b + k);
+            self.r[b + ns - 1] = 0.0;
+        }
+    }
+
+    fn insert_tag(&mut self, c: usize, j: usize, t: u16) {
+        let n = self.nl[c] as usize;
+        let b = c * self.cap;
+        self.tag.copy_within(b + j..b + n, b + j + 1);
+        self.tag[b + j] = t;
+        self.nl[c] += 1;
+    }
+
+    fn remove_tag(&mut self, c: usize, j: usize) {
+        let n = self.nl[c] as usize;
+        let b = c * self.cap;
+        self.tag.copy_within(b + j + 1..b + n, b + j);
+        self.tag[b + n - 1] = 0;
+        self.nl[c] -= 1;
+    }
+
+    /// Subtracts strand k of chain c from lsum and M, returning its length.
+    fn forget_strand(&mut self, c: usize, k: usize) -> Real {
+        let r = self.ref_strand(c, k);
+        let len = norm(apply(&self.f, r));
+        self.lsum[c] -= len;
+        add_moment(&mut self.m, r, len, -1.0);
+        len
+    }
+
+    /// Adds strand k of chain c to lsum and M.
+    fn count_strand(&mut self, c: usize, k: usize) {
+        let r = self.ref_strand(c, k);
+        let len = norm(apply(&self.f, r));
+        self.lsum[c] += len;
+        add_moment(&mut self.m, r, len, 1.0);
+    }
+
+    fn new_tag(&mut self, a: usize, b: usize) -> u16 {
+        let t = match self.free.pop() {
+            Some(t) => t,
+            None => {
+                assert!(
+                    self.pair.len() < u16::MAX as usize,
+                    "more than 65535 slip-link pairs in one particle"
+                );
+                self.pair.push([0, 0]);
+                self.gen_.push(0);
+                (self.pair.len() - 1) as u16
+            }
+        };
+        self.pair[t as usize] = [a as u16, b as u16];
+        t
+    }
+
+    fn free_tag(&mut self, t: u16) {
+        self.gen_[t as usize] = self.gen_[t as usize].wrapping_add(1);
+        self.free.push(t);
+    }
+
+    /// A chain with no slip-link splits its contour equally between its ends.
+    fn split_ends(&mut self, c: usize) {
+        let h = (0.5 * (self.sh[c] + self.st[c])).max(0.0);
+        self.sh[c] = h;
+        self.st[c] = h;
+    }
+
+    /// Removes slip-link j of chain c as the partner of a removed link (constraint
+    /// release): an end link gives its strand to that end; an inner link merges its two
+    /// strands.
+    fn release(&mut self, c: usize, j: usize, k: &Consts) {
+        let n = self.nl[c] as usize;
+        if n == 1 {
+            self.remove_tag(c, 0);
+            self.split_ends(c);
+        } else if j == 0 {
+            let len = self.forget_strand(c, 0);
+            self.sh[c] += len;
+            self.remove_strand_slot(c, 0);
+            self.remove_tag(c, 0);
+        } else if j == n - 1 {
+            let len = self.forget_strand(c, n - 2);
+            self.st[c] += len;
+            self.remove_strand_slot(c, n - 2);
+            self.remove_tag(c, n - 1);
+        } else {
+            let a = self.ref_strand(c, j - 1);
+            let b = self.ref_strand(c, j);
+            let la = self.forget_strand(c, j - 1);
+            let lb = self.forget_strand(c, j);
+            self.put_ref(c, j - 1, [a[0] + b[0], a[1] + b[1], a[2] + b[2]]);
+            self.remove_strand_slot(c, j);
+            self.remove_tag(c, j);
+            self.count_strand(c, j - 1);
+            let defect = la + lb - self.strand_len(c, j - 1);
+            if k.defect_to_ends {
+                self.sh[c] += 0.5 * defect;
+                self.st[c] += 0.5 * defect;
+            } else {
+                self.counters.merge_defect += defect;
+            }
+        }
+    }
+
+    /// Removes the end slip-link of chain c (head or tail) and its partner.
+    fn dehook(&mut self, c: usize, head: bool, k: &Consts) {
+        let n = self.nl[c] as usize;
+        debug_assert!(n > 0);
+        let j = if head { 0 } else { n - 1 };
+        let t = self.tag[c * self.cap + j];
+        if n == 1 {
+            self.remove_tag(c, 0);
+            self.split_ends(c);
+        } else if head {
+            let len = self.forget_strand(c, 0);
+            self.sh[c] += len;
+            self.remove_strand_slot(c, 0);
+            self.remove_tag(c, 0);
+        } else {
+            let len = self.forget_strand(c, n - 2);
+            self.st[c] += len;
+            self.remove_strand_slot(c, n - 2);
+            self.remove_tag(c, n - 1);
+        }
+        let [a, b] = self.pair[t as usize];
+        let d = if a as usize == c {
+            b as usize
+        } else {
+            a as usize
+        };
+        let base = d * self.cap;
+        let jd = (0..self.nl[d] as usize)
+            .find(|&i| self.tag[base + i] == t)
+            .expect("partner slip-link present");
+        self.release(d, jd, k);
+        self.free_tag(t);
+        self.counters.dehooks += 1;
+    }
+
+    /// Draws the partner chain (≠ c, ∝ its L, with at least one strand) and strand (∝ its
+    /// length). None if no chain qualifies.
+    fn draw_partner(&self, c: usize, rng: &mut Stream) -> Option<(usize, usize)> {
+        let pick_strand = |d: usize, rng: &mut Stream| -> usize {
+            let ns = self.nl[d] as usize - 1;
+            let u = rng.random::<Real>() * self.lsum[d];
+            let mut acc = 0.0;
+            for s in 0..ns {
+                acc += self.strand_len(d, s);
+                if u < acc {
+                    return s;
+                }
+            }
+            ns - 1
+        };
+        let lmax = self.lmax.max(1e-300);
+        for _ in 0..64 {
+            let d = (rng.next_u64() % (self.np as u64 - 1)) as usize;
+            let d = if d >= c { d + 1 } else { d };
+            if self.nl[d] < 2 {
+                continue;
+            }
+            if rng.random::<Real>() * lmax < self.contour(d) {
+                return Some((d, pick_strand(d, rng)));
+            }
+        }
+        // Exact fallback (rarely reached): cumulative weights over eligible chains.
+        let total: Real = (0..self.np)
+            .filter(|&d| d != c && self.nl[d] >= 2)
+            .map(|d| self.contour(d))
+            .sum();
+        if total <= 0.0 {
+            return None;
+        }
+        let u = rng.random::<Real>() * total;
+        let mut acc = 0.0;
+        let mut last = None;
+        for d in (0..self.np).filter(|&d| d != c && self.nl[d] >= 2) {
+            acc += self.contour(d);
+            last = Some(d);
+            if u < acc {
+                break;
+            }
+        }
+        last.map(|d| (d, pick_strand(d, rng)))
+    }
+
+    /// Creates a slip-link at an end of chain c, with its partner. False if no partner
+    /// chain exists (the creation waits for a later step).
+    fn hook(&mut self, c: usize, head: bool, k: &Consts, rng: &mut Stream) -> bool {
+        let Some((d, s)) = self.draw_partner(c, rng) else {
+            return false;
+        };
+        if self.nl[c] as usize + 1 >= self.cap || self.nl[d] as usize + 1 >= self.cap {
+            self.grow();
+        }
+        // Partner: split strand s of d at a uniform fraction; L and M are unchanged.
+        let x: Real = rng.random();
+        let r = self.ref_strand(d, s);
+        self.insert_strand_slot(d, s + 1);
+        self.put_ref(d, s, [x * r[0], x * r[1], x * r[2]]);
+        self.put_ref(
+            d,
+            s + 1,
+            [(1.0 - x) * r[0], (1.0 - x) * r[1], (1.0 - x) * r[2]],
+        );
+        let t = self.new_tag(c, d);
+        self.insert_tag(d, s + 1, t);
+        // Own end: a new strand of length a_create and random direction next to the end.
+        let n = self.nl[c] as usize;
+        let u = unit_vector(rng);
+        let u = [k.a_create * u[0], k.a_create * u[1], k.a_create * u[2]];
+        if head {
+            self.sh[c] -= k.a_create;
+            if n == 0 {
+                self.st[c] += k.a_create;
+            } else {
+                self.insert_strand_slot(c, 0);
+                self.set_strand(c, 0, u);
+                self.count_strand(c, 0);
+            }
+            self.insert_tag(c, 0, t);
+        } else {
+            self.st[c] -= k.a_create;
+            if n == 0 {
+                self.sh[c] += k.a_create;
+            } else {
+                self.set_strand(c, n - 1, u);
+                self.count_strand(c, n - 1);
+            }
+            self.insert_tag(c, n, t);
+        }
+        self.counters.hooks_raw += 1;
+        self.pending.push_back(Pending {
+            tag: t,
+            gen_: self.gen_[t as usize],
+            born: self.counters.time,
+        });
+        true
+    }
+
+    /// Resolves the end events of chain c.
+    fn events(&mut self, c: usize, k: &Consts, rng: &mut Stream) {
+        loop {
+            let n = self.nl[c];
+            if self.sh[c] < 0.0 {
+                if n > 0 {
+                    self.dehook(c, true, k);
+                } else {
+                    self.split_ends(c);
+                }
+                continue;
+            }
+            if self.st[c] < 0.0 {
+                if n > 0 {
+                    self.dehook(c, false, k);
+                } else {
+                    self.split_ends(c);
+                }
+                continue;
+            }
+            if self.sh[c] > k.a_create && self.hook(c, true, k, rng) {
+                continue;
+            }
+            if self.st[c] > k.a_create && self.hook(c, false, k, rng) {
+                continue;
+            }
+            break;
+        }
+    }
+
+    /// Advances the ensemble over Δt under the deformation E = exp(κΔt) (`moved` false
+    /// when κ = 0) and returns σ(p) per chain relative to equilibrium.
+    pub fn step(&mut self, e: &Mat3, moved: bool, dt: Real, k: &Consts, rng: &mut Stream) -> Mat3 {
+        // 1. Affine deformation of the reference frame.
+        if moved {
+            let f = e * m3(&self.f);
+            self.f = arr9(&f);
+            if (f - Mat3::identity()).amax() > REBASE {
+                self.rebase();
+            }
+        }
+        // 2. Strand pass.
+        if moved || self.quiet >= REFRESH {
+            self.strand_pass();
+        } else {
+            self.quiet += 1;
+        }
+        // 3. Contour length and ends.
+        let sl = (2.0 * dt / (3.0 * k.z0)).sqrt();
+        let ss = (2.0 * k.dc * dt).sqrt();
+        let relax = dt * k.inv_tau_r;
+        let mut lmax: Real = 0.0;
+        let mut gain = 0.0;
+        for ((sh, st), ls) in self
+            .sh
+            .iter_mut()
+            .zip(self.st.iter_mut())
+            .zip(self.lsum.iter())
+        {
+            let l = ls + *sh + *st;
+            let wl = normal(rng);
+            let ws = normal(rng);
+            let half = 0.5 * (-(l - k.l0) * relax + sl * wl);
+            gain += half;
+            *sh += half + ss * ws;
+            *st += half - ss * ws;
+            lmax = lmax.max(ls + *sh + *st);
+        }
+        self.lmax = lmax;
+        self.counters.contour_gain += 2.0 * gain;
+        self.counters.time += dt;
+        // 4. Events. Creation only lengthens a chain by a strand that its own end gives up
+        // and CR merges only shorten, so lmax stays an upper bound of every L.
+        for c in 0..self.np {
+            let (sh, st) = (self.sh[c], self.st[c]);
+            if sh < 0.0 || st < 0.0 || sh > k.a_create || st > k.a_create {
+                self.events(c, k, rng);
+            }
+        }
+        // Survival filter of the hooking rate.
+        while let Some(p) = self.pending.front() {
+            if self.counters.time - p.born < k.survival - 1e-9 {
+                break;
+            }
+            if self.gen_[p.tag as usize] == p.gen_ {
+                self.counters.hooks_survived += 1;
+            }
+            self.pending.pop_front();
+        }
+        self.raw_stress() - Mat3::identity() * k.sigma_eq
+    }
+
+    /// Deforms every strand affinely by `g` at once (a step strain, or a model-neutral
+    /// import), with no other dynamics.
+    pub fn deform(&mut self, g: &Mat3) {
+        self.f = arr9(&(g * m3(&self.f)));
+        self.rebase();
+    }
+
+    /// Applies F to every strand and resets F to I.
+    fn rebase(&mut self) {
+        let f = self.f;
+        for c in 0..self.np {
+            let ns = (self.nl[c] as usize).saturating_sub(1);
+            for s in 0..ns {
+                let u = apply(&f, self.ref_strand(c, s));
+                self.put_ref(c, s, u);
+            }
+        }
+        self.f = arr9(&Mat3::identity());
+        self.refresh();
+    }
+
+    /// Per-particle diagnostics (SPEC §4.1): (Z̄, W = ⟨R Rᵀ⟩, ⟨s_end⟩, ⟨L⟩, n(s) bins).
+    pub fn observe(&self, ns_bins: &mut [Real]) -> (Real, Mat3, Real, Real) {
+        let bins = ns_bins.len();
+        ns_bins.iter_mut().for_each(|b| *b = 0.0);
+        let (mut z, mut send, mut lsum) = (0.0, 0.0, 0.0);
+        let mut w = Mat3::zeros();
+        for c in 0..self.np {
+            let n = self.nl[c] as usize;
+            z += n as Real;
+            send += 0.5 * (self.sh[c] + self.st[c]);
+            let l = self.contour(c);
+            lsum += l;
+            let mut rv = nalgebra::Vector3::zeros();
+            let mut s = self.sh[c];
+            for j in 0..n {
+                if j > 0 {
+                    let u = self.strand(c, j - 1);
+                    s += norm(u);
+                    rv += nalgebra::Vector3::new(u[0], u[1], u[2]);
+                }
+                if l > 0.0 {
+                    let b = ((s / l * bins as Real) as usize).min(bins - 1);
+                    ns_bins[b] += 1.0;
+                }
+            }
+            w += rv * rv.transpose();
+        }
+        let np = self.np as Real;
+        let lmean = lsum / np;
+        // n(s) per unit contour length: Σ_b n_b (⟨L⟩/M) = ⟨Z⟩.
+        for b in ns_bins.iter_mut() {
+            *b /= np * lmean / bins as Real;
+        }
+        (z / np, w / np, send / np, lmean)
+    }
+
+    /// Histogram helpers for the rheology drivers: per-chain Z and strand lengths.
+    pub fn for_each_chain(
+        &self,
+        mut f: impl FnMut(usize, Real, Real, &mut dyn Iterator<Item = Real>),
+    ) {
+        for c in 0..self.np {
+            let n = self.nl[c] as usize;
+            let mut it = (0..n.saturating_sub(1)).map(|s| self.strand_len(c, s));
+            f(n, self.sh[c], self.st[c], &mut it);
+        }
+    }
+
+    /// Checks every invariant; returns a description of the first violation.
+    pub fn check(&self) -> Result<(), String> {
+        let cap = self.cap;
+        let mut seen = vec![0u8; self.pair.len()];
+        for c in 0..self.np {
+            let n = self.nl[c] as usize;
+            if n > cap {
+                return Err(format!("chain {c}: {n} links > capacity {cap}"));
+            }
+            for j in 0..n {
+                let t = self.tag[c * cap + j] as usize;
+                if t >= self.pair.len() {
+                    return Err(format!("chain {c} link {j}: tag {t} out of range"));
+                }
+                let [a, b] = self.pair[t];
+                if a == b {
+                    return Err(format!("pair {t} joins chain {a} with itself"));
+                }
+                if a as usize != c && b as usize != c {
+                    return Err(format!(
+                        "chain {c} link {j}: pair {t} names chains {a}, {b}"
+                    ));
+                }
+                seen[t] += 1;
+                let d = if a as usize == c { b } else { a } as usize;
+                let back = (0..self.nl[d] as usize)
+                    .filter(|&i| self.tag[d * cap + i] as usize == t)
+                    .count();
+                if back != 1 {
+                    return Err(format!(
+                        "chain {c} link {j}: partner chain {d} holds tag {t} {back} times"
+                    ));
+                }
+            }
+            let ns = n.saturating_sub(1);
+            let l: Real = (0..ns).map(|s| self.strand_len(c, s)).sum();
+            // The strand pass sums in f32: allow its rounding.
+            if (l - self.lsum[c]).abs() > 1e-5 * (1.0 + l) {
+                return Err(format!(
+                    "chain {c}: cached Σ|r| {} but strands give {l}",
+                    self.lsum[c]
+                ));
+            }
+            for s in ns..cap {
+                let r = self.ref_strand(c, s);
+                if r != [0.0; 3] {
+                    return Err(format!("chain {c}: unused slot {s} not zero"));
+                }
+            }
+            if !(self.sh[c].is_finite() && self.st[c].is_finite()) {
+                return Err(format!("chain {c}: non-finite end"));
+            }
+        }
+        let free: std::collections::HashSet<u16> = self.free.iter().copied().collect();
+        for (t, &s) in seen.iter().enumerate() {
+            let is_free = free.contains(&(t as u16));
+            if (s == 2) == is_free || (s != 0 && s != 2) {
+                return Err(format!("pair {t}: seen {s} times, free = {is_free}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// M recomputed from scratch, for tests of the incremental bookkeeping.
+    pub fn fresh_stress(&self) -> Mat3 {
+        let mut e = self.clone();
+        e.refresh();
+        e.raw_stress()
+    }
+}

@@ -1,0 +1,376 @@
+//! Invariant and statistics tests of the slip-link model.
+//!
+//! The fast versions run in CI (a few seconds with the test profile). The long
+//! statistical checks are `#[ignore]`d; run them with
+//! `cargo test --release -p micro-pool slip_link -- --ignored --nocapture`.
+use super::*;
+use crate::models::ModelParams;
+use crate::rheo::equilibrium::{EquilibriumConfig, run};
+
+fn shear(rate: Real) -> Mat3 {
+    let mut k = Mat3::zeros();
+    k[(0, 1)] = rate;
+    k
+}
+
+fn model(np: usize, first: usize, count: usize, seed: u64) -> SlipLink {
+    SlipLink::new(SlipLinkParams::new(7.0, np), first, count, seed)
+}
+
+/// Advances `m` over steps `from..to` under per-particle κ, returning the last stresses.
+fn run_steps(m: &mut SlipLink, from: u64, to: u64, dt: Real, kappa: &[Mat3]) -> Vec<Mat3> {
+    let mut s = vec![Mat3::zeros(); m.count()];
+    for step in from..to {
+        let ctx = StepCtx {
+            step,
+            time: step as Real * dt,
+            dt,
+            seed: 11,
+        };
+        m.advance(&ctx, kappa, &mut s).unwrap();
+    }
+    s
+}
+
+fn check_all(m: &SlipLink) {
+    for (i, e) in m.ensembles().iter().enumerate() {
+        e.check()
+            .unwrap_or_else(|msg| panic!("particle {i}: {msg}"));
+    }
+}
+
+#[test]
+fn invariants_hold_at_rest_and_under_flow() {
+    // Partner symmetry, tags, cached Σ|r| against the strands, zeroed spare slots.
+    let mut m = model(100, 0, 2, 3);
+    check_all(&m);
+    let rest = vec![Mat3::zeros(); 2];
+    run_steps(&mut m, 0, 2000, 0.05, &rest);
+    check_all(&m);
+    // Strong shear and elongation: rebases, many events.
+    let mut el = Mat3::zeros();
+    el[(0, 0)] = 0.05;
+    el[(1, 1)] = -0.025;
+    el[(2, 2)] = -0.025;
+    let flow = vec![shear(0.05), el];
+    run_steps(&mut m, 2000, 4000, 0.05, &flow);
+    check_all(&m);
+    // Capacity growth keeps the invariants too (Z fluctuates past the first capacity).
+    for e in m.ensembles() {
+        let zmax = (0..e.chains()).map(|c| e.links(c)).max().unwrap();
+        assert!(zmax < e.capacity());
+    }
+}
+
+#[test]
+fn contour_length_bookkeeping() {
+    // At κ = 0, Σ L changes only by the continuous update (eqs 5–7) and the CR merge
+    // defects: creation, end removal and partner insertion conserve L exactly.
+    let mut m = model(200, 0, 1, 5);
+    let rest = vec![Mat3::zeros(); 1];
+    run_steps(&mut m, 0, 500, 0.05, &rest);
+    // L from the strands themselves (f64 norms), not from the cached Σ|r|.
+    let total = |m: &SlipLink| -> Real {
+        let e = &m.ensembles()[0];
+        (0..e.chains())
+            .map(|c| {
+                let (h, t) = e.ends(c);
+                let ns = e.links(c).saturating_sub(1);
+                h + t
+                    + (0..ns)
+                        .map(|k| e.strand(c, k))
+                        .map(|u| (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt())
+                        .sum::<Real>()
+            })
+            .sum()
+    };
+    for step in 500..1500 {
+        let l0 = total(&m);
+        let c0 = m.ensembles()[0].counters();
+        run_steps(&mut m, step, step + 1, 0.05, &rest);
+        let c1 = m.ensembles()[0].counters();
+        let expect = (c1.contour_gain - c0.contour_gain) - (c1.merge_defect - c0.merge_defect);
+        let got = total(&m) - l0;
+        // Tolerance: a split stores its two pieces in f32 (relative rounding 2^-24 per
+        // component), so a step with a few events moves Σ L by ~1e-7; a lost or doubled
+        // strand would move it by ~1 a.
+        assert!(
+            (got - expect).abs() < 2e-6,
+            "step {step}: ΔL {got} but bookkeeping {expect}"
+        );
+    }
+    assert!(
+        m.ensembles()[0].counters().dehooks > 100,
+        "the test saw too few events"
+    );
+}
+
+#[test]
+fn incremental_stress_matches_a_fresh_sum() {
+    let mut m = model(100, 0, 1, 9);
+    let rest = vec![Mat3::zeros(); 1];
+    run_steps(&mut m, 0, 300, 0.05, &rest);
+    run_steps(&mut m, 300, 400, 0.05, &[shear(0.02)]);
+    let s = run_steps(&mut m, 400, 700, 0.05, &rest); // quiescent: incremental updates
+    let e = &m.ensembles()[0];
+    let fresh = e.fresh_stress() - Mat3::identity() * m.consts.sigma_eq;
+    assert!(
+        (s[0] - fresh).amax() < 1e-5,
+        "incremental {s:?} vs fresh {fresh:?}"
+    );
+}
+
+#[test]
+fn stress_is_symmetric_and_shear_has_the_right_signs() {
+    // Simple shear v_x = γ̇ y: κ[0][1] = γ̇ must give σxy > 0 and N1 > 0 (SPEC §3).
+    let np = 200;
+    let mut m = model(np, 0, 4, 13);
+    let rest = vec![Mat3::zeros(); 4];
+    run_steps(&mut m, 0, 400, 0.05, &rest);
+    // Wi ≫ 1 for 20 τe: the response is far above the noise (4 × 200 chains).
+    let s = run_steps(&mut m, 400, 800, 0.05, &vec![shear(0.1); 4]);
+    for si in &s {
+        assert_eq!(*si, si.transpose(), "stress not symmetric");
+    }
+    let sxy: Real = s.iter().map(|x| x[(0, 1)]).sum::<Real>() / 4.0;
+    let n1: Real = s.iter().map(|x| x[(0, 0)] - x[(1, 1)]).sum::<Real>() / 4.0;
+    assert!(sxy > 0.1 && n1 > 0.1, "σxy {sxy}, N1 {n1}");
+}
+
+#[test]
+fn same_numbers_on_1_and_2_threads() {
+    let go = |threads: usize| -> (Vec<Mat3>, Vec<u8>) {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut m = model(60, 0, 5, 21);
+            let k: Vec<Mat3> = (0..5).map(|i| shear(0.01 * i as Real)).collect();
+            let s = run_steps(&mut m, 0, 600, 0.02, &k);
+            let StatePayload::Native(b) = m.export_state().payload else {
+                panic!()
+            };
+            (s, b)
+        })
+    };
+    let (s1, b1) = go(1);
+    let (s2, b2) = go(2);
+    assert_eq!(s1, s2);
+    assert_eq!(b1, b2);
+}
+
+#[test]
+fn same_numbers_whatever_the_particle_split() {
+    let k: Vec<Mat3> = (0..4).map(|i| shear(0.02 * i as Real)).collect();
+    let mut whole = model(60, 0, 4, 33);
+    let s = run_steps(&mut whole, 0, 500, 0.02, &k);
+    let mut a = model(60, 0, 2, 33);
+    let mut b = model(60, 2, 2, 33);
+    let sa = run_steps(&mut a, 0, 500, 0.02, &k[..2]);
+    let sb = run_steps(&mut b, 0, 500, 0.02, &k[2..]);
+    assert_eq!(s[..2], sa[..]);
+    assert_eq!(s[2..], sb[..]);
+}
+
+#[test]
+fn native_state_round_trip_continues_identically() {
+    let k = vec![shear(0.01); 3];
+    let mut m = model(50, 7, 3, 41);
+    run_steps(&mut m, 0, 300, 0.02, &k);
+    let saved = m.export_state();
+    let mut n = model(50, 7, 3, 41);
+    n.import_state(&saved).unwrap();
+    let s1 = run_steps(&mut m, 300, 600, 0.02, &k);
+    let s2 = run_steps(&mut n, 300, 600, 0.02, &k);
+    assert_eq!(s1, s2);
+    // A state for another range or chain count is refused.
+    let mut wrong = model(40, 7, 3, 41);
+    assert!(wrong.import_state(&saved).is_err());
+    let mut wrong = model(50, 8, 3, 41);
+    assert!(wrong.import_state(&saved).is_err());
+}
+
+#[test]
+fn neutral_import_deforms_to_the_given_conformation() {
+    let mut m = model(400, 0, 1, 43);
+    run_steps(&mut m, 0, 1000, 0.05, &[Mat3::zeros()]);
+    let mut d0 = [Diagnostics::default()];
+    m.diagnostics(&mut d0);
+    let a = [1.5, 0.8, 1.0, 0.3, 0.0, 0.0];
+    m.import_state(&ModelState {
+        model: ModelKind::RoliePoly,
+        first: 0,
+        count: 1,
+        payload: StatePayload::Conformation(vec![a]),
+    })
+    .unwrap();
+    check_all(&m);
+    let mut d1 = [Diagnostics::default()];
+    m.diagnostics(&mut d1);
+    // W after = A^{1/2} W_before A^{1/2}: with W_before ≈ w I, W_after ≈ w A.
+    let w0 = (d0[0].w[0] + d0[0].w[1] + d0[0].w[2]) / 3.0;
+    let g = crate::math::sym_from_array(&a);
+    let sq = {
+        let e = g.symmetric_eigen();
+        e.eigenvectors
+            * Mat3::from_diagonal(&e.eigenvalues.map(|l| l.sqrt()))
+            * e.eigenvectors.transpose()
+    };
+    let want = sq * crate::math::sym_from_array(&d0[0].w) * sq;
+    let got = crate::math::sym_from_array(&d1[0].w);
+    // The rebase rounds every strand to f32 once (relative 2^-24 per component).
+    assert!((got - want).amax() < 1e-5 * w0, "{got} vs {want}");
+    assert!(
+        m.import_state(&ModelState {
+            model: ModelKind::RoliePoly,
+            first: 0,
+            count: 1,
+            payload: StatePayload::Conformation(vec![[1.0, 1.0, -1.0, 0.0, 0.0, 0.0]]),
+        })
+        .is_err()
+    );
+}
+
+#[test]
+fn diagnostics_are_normalised() {
+    let mut m = model(300, 0, 2, 47);
+    run_steps(&mut m, 0, 2000, 0.05, &[Mat3::zeros(); 2]);
+    let mut d = [Diagnostics::default(); 2];
+    m.diagnostics(&mut d);
+    for di in &d {
+        // ∫0^L n ds = ⟨Z⟩ with bins of ⟨L⟩/M.
+        let integral: Real = di.n_s.iter().sum::<Real>() * di.contour / NS_BINS as Real;
+        assert!(
+            (integral - di.z_mean).abs() < 1e-9,
+            "{integral} vs {}",
+            di.z_mean
+        );
+        assert!(di.hooking_rate > 0.0 && di.s_head > 0.0);
+    }
+}
+
+#[test]
+fn params_are_checked() {
+    let ok: ModelParams =
+        toml::from_str("name = \"slip-link\"\nz0 = 7\nchains = 100\na-create = 1.0").unwrap();
+    assert!(ok.validate().is_ok());
+    let bad: Result<ModelParams, _> =
+        toml::from_str("name = \"slip-link\"\nz0 = 7\nchains = 100\nacreate = 1.0");
+    assert!(bad.is_err(), "unknown keys are refused");
+    let one: ModelParams = toml::from_str("name = \"slip-link\"\nz0 = 7\nchains = 1").unwrap();
+    assert!(one.validate().is_err(), "one chain cannot pair");
+}
+
+/// Equilibrium isotropy S = I/3 within the statistical error, and ⟨Z⟩, sd(Z) against the
+/// SPEC §3.1 numbers. Δt = 0.05 (SPEC §3.1: same statistics as 0.005 for these rules).
+fn equilibrium(
+    a_create: Real,
+    ensembles: usize,
+    chains: usize,
+    t_equil: Real,
+    t_run: Real,
+    dt: Real,
+) -> crate::rheo::equilibrium::EquilibriumResult {
+    let mut p = SlipLinkParams::new(7.0, chains);
+    p.a_create = a_create;
+    run(
+        &EquilibriumConfig {
+            params: p,
+            ensembles,
+            dt,
+            t_equil,
+            t_run,
+            sample_every: 5.0,
+            seed: 77,
+        },
+        |_| {},
+    )
+}
+
+fn assert_equilibrium(
+    r: &crate::rheo::equilibrium::EquilibriumResult,
+    z: Real,
+    z_tol: Real,
+    sd: Real,
+    sd_tol: Real,
+) {
+    println!(
+        "a-create {}: ⟨Z⟩ = {:.3} ± {:.3}, sd {:.3} ± {:.3}, var/mean {:.3}, S diag {:?}",
+        r.config.params.a_create,
+        r.z_mean,
+        r.z_mean_err,
+        r.z_sd,
+        r.z_sd_err,
+        r.var_over_mean,
+        r.s_diag
+    );
+    assert!(
+        (r.z_mean - z).abs() <= z_tol,
+        "⟨Z⟩ = {} ± {}",
+        r.z_mean,
+        r.z_mean_err
+    );
+    assert!(
+        (r.z_sd - sd).abs() <= sd_tol,
+        "sd(Z) = {} ± {}",
+        r.z_sd,
+        r.z_sd_err
+    );
+    // Isotropy: each diagonal of S within 5 standard errors of 1/3. The diagonal's error,
+    // from the between-ensemble scatter of σ_eq, is ≈ σ_eq_err/σ_eq per unit of S.
+    let err = (r.sigma_eq_err / r.sigma_eq).max(1e-4) * 3.0_f64.sqrt();
+    for s in r.s_diag {
+        assert!(
+            (s - 1.0 / 3.0).abs() < 5.0 * err + 2e-3,
+            "S diag {:?} (err {err})",
+            r.s_diag
+        );
+    }
+}
+
+#[test]
+fn equilibrium_statistics_fast() {
+    // 2 × 200 chains, 600 τe equilibration and 600 τe sampling at Δt = 0.05: ⟨Z⟩ is
+    // known to ≈ ±0.05 (between-ensemble scatter plus residual drift); the targets are the
+    // project's ±0.3 around 8.0 and 2.4.
+    let r = equilibrium(4.0 / 3.0, 2, 200, 600.0, 600.0, 0.05);
+    assert_equilibrium(&r, 8.0, 0.3, 2.4, 0.3);
+}
+
+#[test]
+#[ignore = "statistics: ~1 min release; cargo test --release -p micro-pool slip_link -- --ignored"]
+fn equilibrium_statistics_a_create_4_3() {
+    // 8 × 250 chains, 1500 τe equilibration, 2000 τe sampling every 5 τe at Δt = 0.005:
+    // between-ensemble standard error of ⟨Z⟩ ≈ 0.015, of sd(Z) ≈ 0.02. SPEC §3.1 reference
+    // 7.9 ± 2.5; project target 8.0 ± 0.3 and 2.4 ± 0.3.
+    let r = equilibrium(4.0 / 3.0, 8, 250, 1500.0, 2000.0, 0.005);
+    assert_equilibrium(&r, 8.0, 0.3, 2.4, 0.3);
+    assert!((r.z_mean - 7.9).abs() < 0.1, "reference 7.9: {}", r.z_mean);
+}
+
+#[test]
+#[ignore = "statistics: ~1 min release; cargo test --release -p micro-pool slip_link -- --ignored"]
+fn equilibrium_statistics_literal_rules() {
+    // a-create = 1 with the CR merge leaving the ends alone: SPEC §3.1 reference
+    // ⟨Z⟩ = 10.4 ± 3.1, var/mean 0.93, mean strand 0.61 a, ⟨s_head⟩ 0.50 a, sd(L) 1.52 a.
+    // 8 × 250 chains, 1500 + 2000 τe at Δt = 0.005: standard errors ≈ 0.015 (⟨Z⟩),
+    // 0.01 (sd); the tolerance 0.1 covers those and the reference's rounding (±0.05).
+    let r = equilibrium(1.0, 8, 250, 1500.0, 2000.0, 0.005);
+    assert_equilibrium(&r, 10.4, 0.1, 3.1, 0.1);
+    assert!(
+        (r.strand_mean - 0.61).abs() < 0.02,
+        "strand {}",
+        r.strand_mean
+    );
+    assert!((r.s_end_mean - 0.50).abs() < 0.02, "s_end {}", r.s_end_mean);
+    assert!((r.l_sd - 1.52).abs() < 0.05, "sd(L) {}", r.l_sd);
+}
+
+#[test]
+fn literal_rules_fast() {
+    // a-create = 1, 2 × 200 chains, 600 + 600 τe at Δt = 0.05 (standard error of ⟨Z⟩
+    // ≈ 0.05): the literal rules give 10.4 ± 3.1 (SPEC §3.1); tolerance 0.3 (6 errors).
+    let r = equilibrium(1.0, 2, 200, 600.0, 600.0, 0.05);
+    assert_equilibrium(&r, 10.4, 0.3, 3.1, 0.3);
+}
