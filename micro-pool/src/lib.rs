@@ -6,6 +6,7 @@
 //! code runs in-process (tests, bulk rheology, `--workers 0`) and inside micro workers.
 #![warn(missing_docs)]
 
+pub mod bench;
 pub mod math;
 pub mod model;
 pub mod models;

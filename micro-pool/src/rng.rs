@@ -45,10 +45,154 @@ pub const DOMAIN_INIT: u64 = 1;
 /// Domain of the random numbers of a model's time step.
 pub const DOMAIN_STEP: u64 = 2;
 
+/// Standard normal variates drawn in bulk from a stream: the keystream is read 64 words
+/// at a time and turned into normals by the ziggurat method (Marsaglia & Tsang, J. Stat.
+/// Softw. 5 (2000) 8; 256 layers as in Doornik 2005), which costs a table look-up and a
+/// compare for 99 % of draws. Deterministic: the same stream gives the same normals.
+pub struct Normals {
+    buf: [u64; 64],
+    pos: usize,
+    t: &'static ZigTables,
+}
+
+struct ZigTables {
+    x: [f64; 257],
+    f: [f64; 257],
+}
+
+/// Ziggurat constants for 256 layers: the base strip starts at R, every layer has area V.
+const ZIG_R: f64 = 3.654_152_885_361_009;
+const ZIG_V: f64 = 0.004_928_673_233_99;
+
+fn zig_tables() -> &'static ZigTables {
+    static T: std::sync::OnceLock<ZigTables> = std::sync::OnceLock::new();
+    T.get_or_init(|| {
+        let pdf = |x: f64| (-0.5 * x * x).exp();
+        let mut x = [0.0; 257];
+        let mut f = [0.0; 257];
+        x[0] = ZIG_V / pdf(ZIG_R);
+        x[1] = ZIG_R;
+        for i in 1..255 {
+            x[i + 1] = (-2.0 * (ZIG_V / x[i] + pdf(x[i])).ln()).sqrt();
+        }
+        x[256] = 0.0;
+        for i in 0..257 {
+            f[i] = pdf(x[i]);
+        }
+        ZigTables { x, f }
+    })
+}
+
+impl Normals {
+    /// An empty buffer: the first draw reads the stream.
+    pub fn new() -> Self {
+        Normals {
+            buf: [0; 64],
+            pos: 64,
+            t: zig_tables(),
+        }
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn refill(&mut self, rng: &mut Stream) {
+        rand::RngExt::fill(rng, &mut self.buf[..]);
+        self.pos = 0;
+    }
+
+    #[inline(always)]
+    fn word(&mut self, rng: &mut Stream) -> u64 {
+        if self.pos >= 64 {
+            self.refill(rng);
+        }
+        let w = self.buf[self.pos & 63];
+        self.pos += 1;
+        w
+    }
+
+    fn uniform(&mut self, rng: &mut Stream) -> f64 {
+        (self.word(rng) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// One N(0, 1) variate.
+    #[inline(always)]
+    pub fn sample(&mut self, rng: &mut Stream) -> f64 {
+        let bits = self.word(rng);
+        let i = (bits & 0xff) as usize;
+        // Top 52 bits as a uniform in [-1, 1).
+        let u = f64::from_bits(0x4000_0000_0000_0000 | (bits >> 12)) - 3.0;
+        let x = u * self.t.x[i];
+        if x.abs() < self.t.x[i + 1] {
+            return x;
+        }
+        self.slow(rng, i, u, x)
+    }
+
+    /// The base strip's tail and the wedges (≈ 1 % of draws).
+    #[cold]
+    #[inline(never)]
+    fn slow(&mut self, rng: &mut Stream, mut i: usize, mut u: f64, mut x: f64) -> f64 {
+        loop {
+            if i == 0 {
+                // Tail beyond R (Marsaglia 1964).
+                loop {
+                    let a = -(1.0 - self.uniform(rng)).ln() / ZIG_R;
+                    let b = -(1.0 - self.uniform(rng)).ln();
+                    if 2.0 * b > a * a {
+                        return if u < 0.0 { -(ZIG_R + a) } else { ZIG_R + a };
+                    }
+                }
+            }
+            let t = self.t;
+            if t.f[i + 1] + (t.f[i] - t.f[i + 1]) * self.uniform(rng) < (-0.5 * x * x).exp() {
+                return x;
+            }
+            let bits = self.word(rng);
+            i = (bits & 0xff) as usize;
+            u = f64::from_bits(0x4000_0000_0000_0000 | (bits >> 12)) - 3.0;
+            x = u * t.x[i];
+            if x.abs() < t.x[i + 1] {
+                return x;
+            }
+        }
+    }
+}
+
+impl Default for Normals {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use rand::Rng;
+
+    #[test]
+    fn ziggurat_normals_have_the_right_moments() {
+        // 400 000 draws: the standard errors of the mean, variance and kurtosis are
+        // 0.0016, 0.0022 and 0.0077; tolerances are 5 of them.
+        let mut rng = stream(3, DOMAIN_STEP, 1, 1);
+        let mut g = Normals::new();
+        let n = 400_000;
+        let (mut m1, mut m2, mut m4, mut tail) = (0.0, 0.0, 0.0, 0usize);
+        for _ in 0..n {
+            let x = g.sample(&mut rng);
+            m1 += x;
+            m2 += x * x;
+            m4 += x * x * x * x;
+            if x.abs() > 3.0 {
+                tail += 1;
+            }
+        }
+        let nf = n as f64;
+        assert!((m1 / nf).abs() < 0.008, "mean {}", m1 / nf);
+        assert!((m2 / nf - 1.0).abs() < 0.011, "var {}", m2 / nf);
+        assert!((m4 / nf - 3.0).abs() < 0.04, "4th moment {}", m4 / nf);
+        // P(|x| > 3) = 0.0027: expect 1080 ± 33.
+        assert!((tail as f64 - 1080.0).abs() < 165.0, "tail {tail}");
+    }
 
     #[test]
     fn streams_differ_and_repeat() {

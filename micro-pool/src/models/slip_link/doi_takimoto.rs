@@ -39,19 +39,101 @@
 //! 5. σ = F M Fᵀ / Np − σ_eq I (per-chain normalisation).
 
 use crate::math::{Mat3, Real};
-use crate::rng::Stream;
+use crate::rng::{Normals, Stream};
 use rand::{Rng, RngExt};
-use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
 /// Lanes of the strand pass (the slot capacity is a multiple of it).
-pub const LANES: usize = 8;
+pub const LANES: usize = 4;
+const _: () = assert!(LANES == 4, "the lane sums are written out for 4 lanes");
 /// Rebase the reference frame when an entry of F − I exceeds this.
 pub const REBASE: Real = 0.25;
 /// Recompute lsum and M from the strands after this many quiescent (κ = 0) steps, so the
 /// incremental updates cannot drift.
 pub const REFRESH: u32 = 512;
+/// Chains per f32 partial sum of the stress moment in the strand pass.
+pub const FLUSH: usize = 16;
+
+/// The per-chain kernel of the strand pass: blocks of 4 strands (x[4] y[4] z[4]).
+mod lanes {
+    use super::LANES;
+
+    /// Adds a chain's blocks to the moment lanes `ma` (xx yy zz xy xz yz) and returns
+    /// the lanes of Σ|F r|. `cf` = (C00, C11, C22, 2C01, 2C02, 2C12), C = FᵀF.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub fn chain(blocks: &[f32], cf: &[f32; 6], ma: &mut [[f32; LANES]; 6]) -> [f32; LANES] {
+        use std::arch::x86_64::*;
+        // SAFETY: SSE2 is part of the x86_64 baseline; every load reads 4 floats inside
+        // `blocks` (its length is a multiple of 12) and the stores write 4-float arrays.
+        unsafe {
+            let c00 = _mm_set1_ps(cf[0]);
+            let c11 = _mm_set1_ps(cf[1]);
+            let c22 = _mm_set1_ps(cf[2]);
+            let c01 = _mm_set1_ps(cf[3]);
+            let c02 = _mm_set1_ps(cf[4]);
+            let c12 = _mm_set1_ps(cf[5]);
+            let floor = _mm_set1_ps(1e-30);
+            let one = _mm_set1_ps(1.0);
+            let mut m: [__m128; 6] = std::array::from_fn(|k| _mm_loadu_ps(ma[k].as_ptr()));
+            let mut la = _mm_setzero_ps();
+            for blk in blocks.chunks_exact(3 * LANES) {
+                let p = blk.as_ptr();
+                let x = _mm_loadu_ps(p);
+                let y = _mm_loadu_ps(p.add(LANES));
+                let z = _mm_loadu_ps(p.add(2 * LANES));
+                let xx = _mm_mul_ps(x, x);
+                let yy = _mm_mul_ps(y, y);
+                let zz = _mm_mul_ps(z, z);
+                let xy = _mm_mul_ps(x, y);
+                let xz = _mm_mul_ps(x, z);
+                let yz = _mm_mul_ps(y, z);
+                let mut n2 = _mm_mul_ps(c00, xx);
+                n2 = _mm_add_ps(n2, _mm_mul_ps(c11, yy));
+                n2 = _mm_add_ps(n2, _mm_mul_ps(c22, zz));
+                n2 = _mm_add_ps(n2, _mm_mul_ps(c01, xy));
+                n2 = _mm_add_ps(n2, _mm_mul_ps(c02, xz));
+                n2 = _mm_add_ps(n2, _mm_mul_ps(c12, yz));
+                // Unused slots are zero: the floor keeps them at 0 · finite = 0.
+                let inv = _mm_div_ps(one, _mm_sqrt_ps(_mm_max_ps(n2, floor)));
+                la = _mm_add_ps(la, _mm_mul_ps(n2, inv));
+                m[0] = _mm_add_ps(m[0], _mm_mul_ps(xx, inv));
+                m[1] = _mm_add_ps(m[1], _mm_mul_ps(yy, inv));
+                m[2] = _mm_add_ps(m[2], _mm_mul_ps(zz, inv));
+                m[3] = _mm_add_ps(m[3], _mm_mul_ps(xy, inv));
+                m[4] = _mm_add_ps(m[4], _mm_mul_ps(xz, inv));
+                m[5] = _mm_add_ps(m[5], _mm_mul_ps(yz, inv));
+            }
+            for k in 0..6 {
+                _mm_storeu_ps(ma[k].as_mut_ptr(), m[k]);
+            }
+            let mut out = [0.0f32; LANES];
+            _mm_storeu_ps(out.as_mut_ptr(), la);
+            out
+        }
+    }
+
+    /// The same operations lane by lane, for targets without SSE.
+    #[cfg(not(target_arch = "x86_64"))]
+    pub fn chain(blocks: &[f32], cf: &[f32; 6], ma: &mut [[f32; LANES]; 6]) -> [f32; LANES] {
+        let mut la = [0.0f32; LANES];
+        for blk in blocks.chunks_exact(3 * LANES) {
+            for i in 0..LANES {
+                let (x, y, z) = (blk[i], blk[LANES + i], blk[2 * LANES + i]);
+                let (xx, yy, zz, xy, xz, yz) = (x * x, y * y, z * z, x * y, x * z, y * z);
+                let n2 =
+                    cf[0] * xx + cf[1] * yy + cf[2] * zz + cf[3] * xy + cf[4] * xz + cf[5] * yz;
+                let inv = 1.0 / (if n2 > 1e-30 { n2 } else { 1e-30 }).sqrt();
+                la[i] += n2 * inv;
+                for (k, v) in [xx, yy, zz, xy, xz, yz].into_iter().enumerate() {
+                    ma[k][i] += v * inv;
+                }
+            }
+        }
+        la
+    }
+}
 
 /// Constants of the step, derived once from the parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -166,10 +248,6 @@ fn add_moment(m: &mut [Real; 6], r: [Real; 3], len: Real, w: Real) {
     m[3] += s * r[0] * r[1];
     m[4] += s * r[0] * r[2];
     m[5] += s * r[1] * r[2];
-}
-
-fn normal(rng: &mut Stream) -> Real {
-    StandardNormal.sample(rng)
 }
 
 /// A uniformly random unit vector.
@@ -331,22 +409,40 @@ impl Ensemble {
         apply(&self.f, self.ref_strand(c, k))
     }
 
+    /// Index of component d of strand k of chain c: blocks of [`LANES`] strands stored
+    /// as x[LANES] y[LANES] z[LANES], so a chain's strands are one contiguous run.
+    #[inline]
+    fn at(&self, c: usize, k: usize, d: usize) -> usize {
+        c * self.cap * 3 + (k / LANES) * 3 * LANES + d * LANES + k % LANES
+    }
+
     #[inline]
     fn ref_strand(&self, c: usize, k: usize) -> [Real; 3] {
-        let b = c * self.cap * 3;
+        let i = self.at(c, k, 0);
         [
-            self.r[b + k] as Real,
-            self.r[b + self.cap + k] as Real,
-            self.r[b + 2 * self.cap + k] as Real,
+            self.r[i] as Real,
+            self.r[i + LANES] as Real,
+            self.r[i + 2 * LANES] as Real,
         ]
     }
 
     #[inline]
+    fn ref_raw(&self, c: usize, k: usize) -> [f32; 3] {
+        let i = self.at(c, k, 0);
+        [self.r[i], self.r[i + LANES], self.r[i + 2 * LANES]]
+    }
+
+    #[inline]
+    fn put_raw(&mut self, c: usize, k: usize, r: [f32; 3]) {
+        let i = self.at(c, k, 0);
+        self.r[i] = r[0];
+        self.r[i + LANES] = r[1];
+        self.r[i + 2 * LANES] = r[2];
+    }
+
+    #[inline]
     fn put_ref(&mut self, c: usize, k: usize, r: [Real; 3]) {
-        let b = c * self.cap * 3;
-        self.r[b + k] = r[0] as f32;
-        self.r[b + self.cap + k] = r[1] as f32;
-        self.r[b + 2 * self.cap + k] = r[2] as f32;
+        self.put_raw(c, k, [r[0] as f32, r[1] as f32, r[2] as f32]);
     }
 
     /// Stores the physical vector u as strand k of chain c (reference frame F⁻¹ u).
@@ -393,57 +489,47 @@ impl Ensemble {
         self.quiet = 0;
     }
 
-    /// The strand pass of a step: lsum per chain and M, in lanes of f32 from C = FᵀF.
+    /// The strand pass of a step: lsum per chain and M, in f32 lanes from C = FᵀF.
+    ///
+    /// Per strand |F r|² = rᵀ C r, one sqrt and one division (IEEE-exact in SSE and in
+    /// the scalar fallback, which does the same operations in the same order, so both
+    /// give the same bits). M's lane sums are flushed to f64 every [`FLUSH`] chains so
+    /// the f32 sums stay short (relative rounding ~1e-7 per flush).
     fn strand_pass(&mut self) {
         let f = m3(&self.f);
         let cm = f.transpose() * f;
-        let c00 = cm[(0, 0)] as f32;
-        let c11 = cm[(1, 1)] as f32;
-        let c22 = cm[(2, 2)] as f32;
-        let c01 = (2.0 * cm[(0, 1)]) as f32;
-        let c02 = (2.0 * cm[(0, 2)]) as f32;
-        let c12 = (2.0 * cm[(1, 2)]) as f32;
+        let cf = [
+            cm[(0, 0)] as f32,
+            cm[(1, 1)] as f32,
+            cm[(2, 2)] as f32,
+            (2.0 * cm[(0, 1)]) as f32,
+            (2.0 * cm[(0, 2)]) as f32,
+            (2.0 * cm[(1, 2)]) as f32,
+        ];
         let cap = self.cap;
         let mut mt = [0.0f64; 6];
-        for (c, (chunk, lsum)) in self
+        let mut ma = [[0.0f32; LANES]; 6];
+        let flush = |ma: &mut [[f32; LANES]; 6], mt: &mut [f64; 6]| {
+            for (t, a) in mt.iter_mut().zip(ma.iter_mut()) {
+                *t += ((a[0] + a[2]) + (a[1] + a[3])) as f64;
+                *a = [0.0; LANES];
+            }
+        };
+        for (c, ((chunk, lsum), &nl)) in self
             .r
             .chunks_exact(3 * cap)
             .zip(self.lsum.iter_mut())
+            .zip(self.nl.iter())
             .enumerate()
         {
-            let ns = (self.nl[c] as usize).saturating_sub(1);
-            let (xs, rest) = chunk.split_at(cap);
-            let (ys, zs) = rest.split_at(cap);
-            let mut acc = [[0.0f32; LANES]; 7];
-            let blocks = ns.div_ceil(LANES);
-            for b in 0..blocks {
-                let x: &[f32; LANES] = xs[b * LANES..(b + 1) * LANES].try_into().expect("lanes");
-                let y: &[f32; LANES] = ys[b * LANES..(b + 1) * LANES].try_into().expect("lanes");
-                let z: &[f32; LANES] = zs[b * LANES..(b + 1) * LANES].try_into().expect("lanes");
-                for i in 0..LANES {
-                    let (xx, yy, zz) = (x[i] * x[i], y[i] * y[i], z[i] * z[i]);
-                    let (xy, xz, yz) = (x[i] * y[i], x[i] * z[i], y[i] * z[i]);
-                    let n2 = c00 * xx + c11 * yy + c22 * zz + c01 * xy + c02 * xz + c12 * yz;
-                    // Unused slots are zero: max() keeps them at 0 · finite = 0.
-                    let inv = 1.0 / n2.max(1e-30).sqrt();
-                    acc[0][i] += n2 * inv;
-                    acc[1][i] += xx * inv;
-                    acc[2][i] += yy * inv;
-                    acc[3][i] += zz * inv;
-                    acc[4][i] += xy * inv;
-                    acc[5][i] += xz * inv;
-                    acc[6][i] += yz * inv;
-                }
-            }
-            let mut s = [0.0f32; 7];
-            for (sk, a) in s.iter_mut().zip(acc.iter()) {
-                *sk = a.iter().sum();
-            }
-            *lsum = s[0] as Real;
-            for k in 0..6 {
-                mt[k] += s[k + 1] as Real;
+            let nb = (nl as usize).saturating_sub(1).div_ceil(LANES);
+            let la = lanes::chain(&chunk[..nb * 3 * LANES], &cf, &mut ma);
+            *lsum = ((la[0] + la[2]) + (la[1] + la[3])) as Real;
+            if c % FLUSH == FLUSH - 1 {
+                flush(&mut ma, &mut mt);
             }
         }
+        flush(&mut ma, &mut mt);
         self.m = mt;
         self.quiet = 0;
     }
@@ -454,11 +540,9 @@ impl Ensemble {
         let mut r = vec![0.0f32; self.np * cap * 3];
         let mut tag = vec![0u16; self.np * cap];
         for c in 0..self.np {
-            for d in 0..3 {
-                let src = c * old * 3 + d * old;
-                let dst = c * cap * 3 + d * cap;
-                r[dst..dst + old].copy_from_slice(&self.r[src..src + old]);
-            }
+            // Blocks keep their layout: the chain's run just gets one more block.
+            r[c * cap * 3..c * cap * 3 + old * 3]
+                .copy_from_slice(&self.r[c * old * 3..(c + 1) * old * 3]);
             tag[c * cap..c * cap + old].copy_from_slice(&self.tag[c * old..(c + 1) * old]);
         }
         self.r = r;
@@ -469,22 +553,20 @@ impl Ensemble {
     /// Opens strand slot k of chain c (shifting strands k.. up by one).
     fn insert_strand_slot(&mut self, c: usize, k: usize) {
         let ns = (self.nl[c] as usize).saturating_sub(1);
-        let cap = self.cap;
-        for d in 0..3 {
-            let b = c * cap * 3 + d * cap;
-            self.r.copy_within(b + k..b + ns, b + k + 1);
+        for i in (k..ns).rev() {
+            let v = self.ref_raw(c, i);
+            self.put_raw(c, i + 1, v);
         }
     }
 
     /// Removes strand slot k of chain c (shifting down, zeroing the vacated slot).
     fn remove_strand_slot(&mut self, c: usize, k: usize) {
         let ns = (self.nl[c] as usize).saturating_sub(1);
-        let cap = self.cap;
-        for d in 0..3 {
-            let b = c * cap * 3 + d * cap;
-            self.r.copy_within(b + k + 1..b + ns, b + k);
-            self.r[b + ns - 1] = 0.0;
+        for i in k..ns - 1 {
+            let v = self.ref_raw(c, i + 1);
+            self.put_raw(c, i, v);
         }
+        self.put_raw(c, ns - 1, [0.0; 3]);
     }
 
     fn insert_tag(&mut self, c: usize, j: usize, t: u16) {
@@ -775,6 +857,7 @@ impl Ensemble {
         let relax = dt * k.inv_tau_r;
         let mut lmax: Real = 0.0;
         let mut gain = 0.0;
+        let mut g = Normals::new();
         for ((sh, st), ls) in self
             .sh
             .iter_mut()
@@ -782,8 +865,8 @@ impl Ensemble {
             .zip(self.lsum.iter())
         {
             let l = ls + *sh + *st;
-            let wl = normal(rng);
-            let ws = normal(rng);
+            let wl = g.sample(rng);
+            let ws = g.sample(rng);
             let half = 0.5 * (-(l - k.l0) * relax + sl * wl);
             gain += half;
             *sh += half + ss * ws;

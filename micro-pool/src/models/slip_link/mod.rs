@@ -298,6 +298,36 @@ impl SlipLink {
         }
     }
 
+    /// A model for particles from `first` holding no ensemble yet ([`Self::set_ensembles`]).
+    pub fn new_empty(params: SlipLinkParams, first: usize, seed: u64) -> Self {
+        let consts = params.consts();
+        SlipLink {
+            params,
+            consts,
+            first,
+            seed,
+            ens: Vec::new(),
+            marks: Mutex::new(Vec::new()),
+        }
+    }
+
+    /// Replaces the ensembles (one per particle, `first ..`), e.g. by copies of an
+    /// equilibrated template. Each must have the model's chain count.
+    pub fn set_ensembles(&mut self, ens: Vec<Ensemble>) {
+        assert!(
+            ens.iter().all(|e| e.chains() == self.params.chains),
+            "chain count mismatch"
+        );
+        *self.marks.lock().expect("marks lock") = ens
+            .iter()
+            .map(|e| Mark {
+                hooks: e.counters().hooks_survived,
+                time: e.counters().time,
+            })
+            .collect();
+        self.ens = ens;
+    }
+
     fn initial(params: &SlipLinkParams, first: usize, count: usize, seed: u64) -> Vec<Ensemble> {
         let z0s = params.z0.round().max(1.0) as usize;
         (0..count)
