@@ -2,4 +2,13 @@
 //! (SPEC §2), coupled to micro models through [`coupling::Coupling`].
 #![warn(missing_docs)]
 
+pub mod analytic;
+pub mod bench;
+pub mod config;
 pub mod coupling;
+pub mod geometry;
+pub mod output;
+pub mod report;
+pub mod run;
+pub mod solver;
+pub mod sph;

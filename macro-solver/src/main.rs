@@ -1,1 +1,86 @@
-fn main() {}
+//! `mss`: the one entry point: run a scene, check a config, benchmark.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use macro_solver::config::Config;
+use macro_solver::run::{RunOptions, run};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(
+    name = "mss",
+    version,
+    about = "Two-scale simulation of entangled polymer melt flows (SPH + slip-link)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene (default: the built-in quickstart scene).
+    Run {
+        /// Scene config (TOML). Without it: configs/quickstart.toml, built in.
+        config: Option<PathBuf>,
+        /// Run directory (default: runs/<scene name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Plain log lines instead of a progress bar.
+        #[arg(long)]
+        no_progress: bool,
+    },
+    /// Validate a config; print the resolved parameters and the time-step limits.
+    Check {
+        /// Scene config (TOML).
+        config: PathBuf,
+    },
+    /// Benchmarks that print figures.
+    #[command(subcommand)]
+    Bench(macro_solver::bench::BenchCommand),
+}
+
+fn load(config: Option<&PathBuf>) -> anyhow::Result<Config> {
+    Ok(match config {
+        Some(p) => Config::from_file(p)?,
+        None => Config::default_scene(),
+    })
+}
+
+fn main_inner() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run {
+            config,
+            out,
+            no_progress,
+        } => {
+            let cfg = load(config.as_ref())?;
+            let mut opts = RunOptions::for_config(&cfg);
+            if let Some(o) = out {
+                opts.out = o;
+            }
+            opts.progress = opts.progress && !no_progress;
+            let s = run(&cfg, &opts)
+                .with_context(|| format!("run directory {}", opts.out.display()))?;
+            println!("{}", macro_solver::report::one_screen(&s, &opts.out));
+        }
+        Command::Check { config } => {
+            let cfg = load(Some(&config))?;
+            println!("{}", macro_solver::report::check(&cfg));
+        }
+        Command::Bench(b) => macro_solver::bench::run(b)?,
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match main_inner() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,530 @@
+//! Scene configuration: TOML parsed into a raw struct, then validated into typed values.
+//!
+//! Every validation error names the file, the key, the value and the allowed range.
+//! Units are the dimensionless ones of SPEC §1 (lengths b, times τe, stresses η0/τe).
+
+use micro_pool::ModelParams;
+use micro_pool::math::Real;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// The config format version this build reads.
+pub const CONFIG_VERSION: u32 = 1;
+
+/// The built-in default scene (`mss run` without a config).
+pub const DEFAULT_SCENE: &str = include_str!("../../configs/quickstart.toml");
+/// Name of the built-in default scene.
+pub const DEFAULT_SCENE_NAME: &str = "configs/quickstart.toml (built in)";
+
+/// A config error: where, what, and what would have been allowed.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// File.
+        file: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// TOML syntax, an unknown key or a value of the wrong type.
+    #[error("{file}: {message}")]
+    Parse {
+        /// File.
+        file: String,
+        /// The parser's message (it names the key and the line).
+        message: String,
+    },
+    /// A value out of its allowed range.
+    #[error("{file}: `{key}` = {value}: {allowed}")]
+    Range {
+        /// File.
+        file: String,
+        /// Dotted key, e.g. `physics.c3`.
+        key: String,
+        /// The value given.
+        value: String,
+        /// The allowed range or values.
+        allowed: String,
+    },
+}
+
+/// The config file as written.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct RawConfig {
+    /// Config format version (must be 1).
+    pub version: u32,
+    /// Scene name, used in outputs.
+    pub name: String,
+    /// Run seed for every random stream.
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// Geometry.
+    pub geometry: GeometryConfig,
+    /// Dimensionless groups and body force.
+    pub physics: PhysicsConfig,
+    /// SPH numerics.
+    #[serde(default)]
+    pub sph: SphConfig,
+    /// Time stepping and outputs.
+    pub time: TimeConfig,
+    /// The micro model (`name` picks it; the other keys are its parameters).
+    pub model: ModelParams,
+    /// Analysis against analytic solutions.
+    #[serde(default)]
+    pub analysis: AnalysisConfig,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+/// Geometry of the scene.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct GeometryConfig {
+    /// `channel`: straight periodic channel between two walls.
+    pub kind: GeometryKind,
+    /// Periodic length Lx (b).
+    pub length: Real,
+    /// Channel width 2H between the walls (b).
+    pub width: Real,
+    /// Resolution r: the particle spacing is b/r (SPEC §1).
+    #[serde(default = "one_u32")]
+    pub resolution: u32,
+}
+
+fn one_u32() -> u32 {
+    1
+}
+
+/// Kinds of geometry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum GeometryKind {
+    /// Straight channel, periodic in x, walls at y = ±width/2.
+    Channel,
+}
+
+/// Dimensionless groups of SPEC §1 and the body force.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct PhysicsConfig {
+    /// C1 = ρ0 b²/(τe η0): inertia.
+    pub c1: Real,
+    /// C2 = ηd/η0: Newtonian (dissipative) share of η0, in [0, 1].
+    pub c2: Real,
+    /// C3 = cs² ρ0 τe/η0: EOS stiffness.
+    pub c3: Real,
+    /// Body force per unit mass F (η0/(ρ0 b τe)).
+    pub force: [Real; 2],
+}
+
+/// SPH numerics. Every key has a default.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct SphConfig {
+    /// Smoothing length h in units of the particle spacing (Wendland C2, support 2h).
+    pub h_factor: Real,
+    /// XSPH coefficient ε1 (eq 31), in [0, 1].
+    pub xsph: Real,
+    /// Particle shifting coefficient ε2 = Xu et al.'s C (shift C U_max Δt R), in [0, 1].
+    pub shifting: Real,
+    /// How wall particles get their velocity from the mirror point.
+    pub wall_velocity: WallVelocity,
+    /// Stop when |ρ − 1| of any particle exceeds this, in (0, 0.5].
+    pub max_density_deviation: Real,
+}
+
+impl Default for SphConfig {
+    fn default() -> Self {
+        SphConfig {
+            h_factor: 1.3,
+            xsph: 0.1,
+            shifting: 0.1,
+            wall_velocity: WallVelocity::Msph,
+            max_density_deviation: 0.05,
+        }
+    }
+}
+
+/// Interpolation of the fluid velocity at a wall particle's mirror point.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WallVelocity {
+    /// Shepard-normalised basic SPH (the paper's appendix A.3).
+    Shepard,
+    /// The MSPH value at the mirror point (exact for linear fields).
+    Msph,
+}
+
+/// Time stepping and outputs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct TimeConfig {
+    /// End time (τe).
+    pub end: Real,
+    /// Time step (τe); default: 0.8 × the smallest stability limit of SPEC §2.1.
+    #[serde(default)]
+    pub dt: Option<Real>,
+    /// Interval between outputs (profiles, VTK) (τe).
+    pub output_interval: Real,
+    /// Run even with a Δt past a stability limit (for stability studies).
+    #[serde(default)]
+    pub allow_unstable: bool,
+}
+
+/// Comparison with analytic solutions.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct AnalysisConfig {
+    /// Which analytic solution applies, if any.
+    #[serde(default)]
+    pub analytic: AnalyticCase,
+}
+
+/// Analytic solutions the solver can compare with.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AnalyticCase {
+    /// None.
+    #[default]
+    None,
+    /// Newtonian start-up of plane Poiseuille flow (series solution).
+    PoiseuilleStartup,
+    /// Oldroyd-B start-up of plane Poiseuille flow (Waters & King 1970).
+    WatersKing,
+}
+
+impl AnalyticCase {
+    /// Name as in configs and summaries.
+    pub fn name(self) -> &'static str {
+        match self {
+            AnalyticCase::None => "none",
+            AnalyticCase::PoiseuilleStartup => "poiseuille-startup",
+            AnalyticCase::WatersKing => "waters-king",
+        }
+    }
+}
+
+/// A validated config.
+#[derive(Debug, Clone)]
+pub struct Config {
+    /// Where it came from (file path or the built-in name).
+    pub source: String,
+    /// The text it was read from.
+    pub text: String,
+    /// The parsed values, all within range.
+    pub raw: RawConfig,
+    /// Particle spacing b/r.
+    pub spacing: Real,
+    /// Smoothing length h (b).
+    pub h: Real,
+    /// The stability limits of SPEC §2.1.
+    pub limits: StepLimits,
+    /// The time step in use.
+    pub dt: Real,
+}
+
+/// Explicit time-step limits (SPEC §2.1), in τe.
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct StepLimits {
+    /// Acoustic: 0.25 h / c, c = sqrt(C3/C1).
+    pub acoustic: Real,
+    /// Viscous: 0.125 h² C1 / η_eff (η_eff = 1 Newtonian, C2 for a melt).
+    pub viscous: Real,
+    /// Body force: 0.25 sqrt(h / |F/C1|).
+    pub force: Real,
+    /// Elastic waves: 0.25 h / c_e, c_e = sqrt(G/C1) with the polymer modulus G in
+    /// η0/τe units ((1 − C2)/τd); infinite for models without elasticity.
+    pub elastic: Real,
+}
+
+impl StepLimits {
+    /// The smallest limit and its name.
+    pub fn min(&self) -> (&'static str, Real) {
+        [
+            ("acoustic (0.25 h/c)", self.acoustic),
+            ("viscous (0.125 h² C1/η_eff)", self.viscous),
+            ("body force (0.25 sqrt(h/|a|))", self.force),
+            ("elastic wave (0.25 h/c_e)", self.elastic),
+        ]
+        .into_iter()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .expect("four limits")
+    }
+}
+
+impl Config {
+    /// Read and validate a config file.
+    pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
+        let file = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: file.clone(),
+            source,
+        })?;
+        Config::from_str(&text, &file)
+    }
+
+    /// The built-in default scene.
+    pub fn default_scene() -> Config {
+        Config::from_str(DEFAULT_SCENE, DEFAULT_SCENE_NAME).expect("the built-in scene is valid")
+    }
+
+    /// Parse and validate config text; `file` names it in errors.
+    pub fn from_str(text: &str, file: &str) -> Result<Config, ConfigError> {
+        let raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_string(),
+            message: e.to_string().trim_end().to_string(),
+        })?;
+        Config::validate(raw, text, file)
+    }
+
+    fn validate(raw: RawConfig, text: &str, file: &str) -> Result<Config, ConfigError> {
+        let range = |key: &str, value: String, allowed: &str| ConfigError::Range {
+            file: file.to_string(),
+            key: key.to_string(),
+            value,
+            allowed: allowed.to_string(),
+        };
+        let pos = |key: &str, v: Real| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(range(key, format!("{v}"), "must be a finite number > 0"))
+            }
+        };
+        if raw.version != CONFIG_VERSION {
+            return Err(range(
+                "version",
+                raw.version.to_string(),
+                "this build reads version 1",
+            ));
+        }
+        let g = &raw.geometry;
+        pos("geometry.length", g.length)?;
+        pos("geometry.width", g.width)?;
+        if !(1..=64).contains(&g.resolution) {
+            return Err(range(
+                "geometry.resolution",
+                g.resolution.to_string(),
+                "must be an integer in [1, 64]",
+            ));
+        }
+        let spacing = 1.0 / g.resolution as Real;
+        for (key, v) in [("geometry.length", g.length), ("geometry.width", g.width)] {
+            let cells = v / spacing;
+            if (cells - cells.round()).abs() > 1e-9 {
+                return Err(range(
+                    key,
+                    format!("{v}"),
+                    "must be a whole number of particle spacings (b/resolution)",
+                ));
+            }
+        }
+        let p = &raw.physics;
+        pos("physics.c1", p.c1)?;
+        pos("physics.c3", p.c3)?;
+        if !(0.0..=1.0).contains(&p.c2) {
+            return Err(range(
+                "physics.c2",
+                format!("{}", p.c2),
+                "must lie in [0, 1]",
+            ));
+        }
+        if !p.force.iter().all(|f| f.is_finite()) {
+            return Err(range(
+                "physics.force",
+                format!("{:?}", p.force),
+                "must be finite",
+            ));
+        }
+        let s = &raw.sph;
+        if !(1.0..=2.5).contains(&s.h_factor) {
+            return Err(range(
+                "sph.h-factor",
+                format!("{}", s.h_factor),
+                "must lie in [1.0, 2.5] (h in particle spacings)",
+            ));
+        }
+        if !(0.0..=1.0).contains(&s.xsph) {
+            return Err(range(
+                "sph.xsph",
+                format!("{}", s.xsph),
+                "must lie in [0, 1]",
+            ));
+        }
+        if !(0.0..=1.0).contains(&s.shifting) {
+            return Err(range(
+                "sph.shifting",
+                format!("{}", s.shifting),
+                "must lie in [0, 1]",
+            ));
+        }
+        if !(s.max_density_deviation > 0.0 && s.max_density_deviation <= 0.5) {
+            return Err(range(
+                "sph.max-density-deviation",
+                format!("{}", s.max_density_deviation),
+                "must lie in (0, 0.5]",
+            ));
+        }
+        let h = s.h_factor * spacing;
+        if g.length < 3.0 * 2.0 * h - 1e-12 {
+            return Err(range(
+                "geometry.length",
+                format!("{}", g.length),
+                &format!(
+                    "must be at least 3 kernel supports (3 × 2h = {:.3} b) for the periodic neighbour search",
+                    6.0 * h
+                ),
+            ));
+        }
+        raw.model.validate().map_err(|e| match e {
+            micro_pool::MicroError::Param {
+                key,
+                value,
+                allowed,
+            } => range(&format!("model.{key}"), value, allowed),
+            other => range("model", String::new(), &other.to_string()),
+        })?;
+        let t = &raw.time;
+        pos("time.end", t.end)?;
+        pos("time.output-interval", t.output_interval)?;
+        let limits = step_limits(&raw, h);
+        let (limit_name, limit) = limits.min();
+        let dt = match t.dt {
+            Some(dt) => {
+                pos("time.dt", dt)?;
+                if dt > limit && !t.allow_unstable {
+                    return Err(range(
+                        "time.dt",
+                        format!("{dt}"),
+                        &format!(
+                            "exceeds the {limit_name} stability limit {limit:.4e} τe (SPEC §2.1); lower it, or set time.allow-unstable = true for a stability study"
+                        ),
+                    ));
+                }
+                dt
+            }
+            None => 0.8 * limit,
+        };
+        if t.output_interval < dt {
+            return Err(range(
+                "time.output-interval",
+                format!("{}", t.output_interval),
+                "must be at least one time step",
+            ));
+        }
+        match raw.analysis.analytic {
+            AnalyticCase::None => {}
+            AnalyticCase::PoiseuilleStartup => {
+                if raw.model.kind() != micro_pool::ModelKind::Newtonian {
+                    return Err(range(
+                        "analysis.analytic",
+                        "\"poiseuille-startup\"".into(),
+                        "needs model.name = \"newtonian\"",
+                    ));
+                }
+            }
+            AnalyticCase::WatersKing => {
+                if !matches!(raw.model, ModelParams::OldroydB(_) | ModelParams::Ucm(_)) {
+                    return Err(range(
+                        "analysis.analytic",
+                        "\"waters-king\"".into(),
+                        "needs model.name = \"oldroyd-b\" or \"ucm\"",
+                    ));
+                }
+            }
+        }
+        if raw.analysis.analytic != AnalyticCase::None && (raw.physics.force[1] != 0.0) {
+            return Err(range(
+                "physics.force",
+                format!("{:?}", raw.physics.force),
+                "must be along x for an analytic channel case",
+            ));
+        }
+        Ok(Config {
+            source: file.to_string(),
+            text: text.to_string(),
+            raw,
+            spacing,
+            h,
+            limits,
+            dt,
+        })
+    }
+
+    /// Number of time steps to reach `time.end`.
+    pub fn steps(&self) -> u64 {
+        (self.raw.time.end / self.dt - 1e-9).ceil() as u64
+    }
+
+    /// Path-safe scene name.
+    pub fn name(&self) -> &str {
+        &self.raw.name
+    }
+
+    /// A short FNV-1a hash of the config text, for provenance.
+    pub fn hash(&self) -> String {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in self.text.as_bytes() {
+            h ^= *b as u64;
+            h = h.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("{h:016x}")
+    }
+
+    /// The resolved parameters as TOML (what `mss check` prints and a run directory keeps).
+    pub fn resolved_toml(&self) -> String {
+        let mut raw = self.raw.clone();
+        raw.time.dt = Some(self.dt);
+        toml::to_string_pretty(&raw).expect("config serialises")
+    }
+
+    /// Default output directory for this scene.
+    pub fn default_out_dir(&self) -> PathBuf {
+        PathBuf::from("runs").join(&self.raw.name)
+    }
+
+    /// The viscosity the explicit viscous limit sees (η0 units).
+    pub fn eta_eff(&self) -> Real {
+        eta_eff(&self.raw)
+    }
+}
+
+fn eta_eff(raw: &RawConfig) -> Real {
+    if raw.model.kind() == micro_pool::ModelKind::Newtonian {
+        1.0
+    } else {
+        raw.physics.c2.max(1e-12)
+    }
+}
+
+fn step_limits(raw: &RawConfig, h: Real) -> StepLimits {
+    let p = &raw.physics;
+    let c = (p.c3 / p.c1).sqrt();
+    let accel = (p.force[0].hypot(p.force[1])) / p.c1;
+    let tau = raw.model.relaxation_times().tau_d;
+    let elastic = if tau > 0.0 && raw.model.kind() != micro_pool::ModelKind::Newtonian {
+        let g = (1.0 - p.c2) / tau;
+        let ce = (g / p.c1).sqrt();
+        if ce > 0.0 {
+            0.25 * h / ce
+        } else {
+            Real::INFINITY
+        }
+    } else {
+        Real::INFINITY
+    };
+    StepLimits {
+        acoustic: 0.25 * h / c,
+        viscous: 0.125 * h * h * p.c1 / eta_eff(raw),
+        force: if accel > 0.0 {
+            0.25 * (h / accel).sqrt()
+        } else {
+            Real::INFINITY
+        },
+        elastic,
+    }
+}

@@ -1,0 +1,36 @@
+//! The run log: plain timestamped lines in RUN_DIR/run.log, echoed to stderr when no
+//! progress bar owns the terminal.
+
+use std::io::Write;
+use std::path::Path;
+use std::time::Instant;
+
+/// A run log.
+pub struct Log {
+    file: std::fs::File,
+    start: Instant,
+    echo: bool,
+}
+
+impl Log {
+    /// Create RUN_DIR/run.log.
+    pub fn create(dir: &Path, echo: bool) -> anyhow::Result<Log> {
+        let path = dir.join("run.log");
+        let file = std::fs::File::create(&path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", path.display()))?;
+        Ok(Log {
+            file,
+            start: Instant::now(),
+            echo,
+        })
+    }
+
+    /// Write a line.
+    pub fn line(&mut self, msg: &str) {
+        let line = format!("[{:9.2}s] {msg}", self.start.elapsed().as_secs_f64());
+        let _ = writeln!(self.file, "{line}");
+        if self.echo {
+            eprintln!("{line}");
+        }
+    }
+}

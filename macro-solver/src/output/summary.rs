@@ -1,0 +1,101 @@
+//! RUN_DIR/summary.json: what a run did and how well, for people and for tests.
+
+use crate::config::StepLimits;
+use micro_pool::math::Real;
+use serde::Serialize;
+
+/// Where a result came from.
+#[derive(Debug, Clone, Serialize)]
+pub struct Provenance {
+    /// mss version.
+    pub version: String,
+    /// Git commit of the build, if known.
+    pub git_commit: Option<String>,
+    /// FNV-1a hash of the config text.
+    pub config_hash: String,
+    /// The config's source (file or built-in).
+    pub config_source: String,
+    /// Run seed.
+    pub seed: u64,
+}
+
+impl Provenance {
+    /// Provenance of this build for a config.
+    pub fn of(cfg: &crate::config::Config) -> Self {
+        Provenance {
+            version: env!("CARGO_PKG_VERSION").to_string(),
+            git_commit: option_env!("MSS_GIT_COMMIT")
+                .filter(|s| !s.is_empty())
+                .map(str::to_string),
+            config_hash: cfg.hash(),
+            config_source: cfg.source.clone(),
+            seed: cfg.raw.seed,
+        }
+    }
+}
+
+/// Velocity overshoot of a start-up flow, simulated against exact.
+#[derive(Debug, Clone, Serialize)]
+pub struct Overshoot {
+    /// Time of the first centreline maximum (τe).
+    pub peak_time: Real,
+    /// Its centreline velocity.
+    pub peak_value: Real,
+    /// Exact time.
+    pub exact_peak_time: Real,
+    /// Exact value.
+    pub exact_peak_value: Real,
+    /// |peak_time − exact| / exact.
+    pub time_error: Real,
+    /// |peak_value − exact| / exact.
+    pub value_error: Real,
+}
+
+/// The run summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct Summary {
+    /// Scene name.
+    pub scene: String,
+    /// Micro model name.
+    pub model: String,
+    /// How σ(p) was computed.
+    pub coupling: String,
+    /// Steps taken.
+    pub steps: u64,
+    /// Final time (τe).
+    pub time: Real,
+    /// Δt (τe).
+    pub dt: Real,
+    /// Wall-clock seconds of the run.
+    pub wall_seconds: Real,
+    /// Fluid particles.
+    pub particles: usize,
+    /// Wall particles.
+    pub wall_particles: usize,
+    /// Fluid particle-steps per wall-clock second.
+    pub particle_steps_per_second: Real,
+    /// max over particles and steps of |ρ − 1|.
+    pub density_fluctuation_max: Real,
+    /// rms over particles and steps of |ρ − 1|.
+    pub density_fluctuation_rms: Real,
+    /// MSPH systems that fell back to plain SPH, summed over steps.
+    pub msph_fallbacks: u64,
+    /// The time-step limits of SPEC §2.1.
+    pub step_limits: StepLimits,
+    /// η0(p) of the micro model (σe τe).
+    pub eta0_p: Real,
+    /// τd of the micro model (τe), used for Wi.
+    pub tau_d: Real,
+    /// Analytic case compared with ("none" if none).
+    pub analytic_case: String,
+    /// ‖v_x − v_exact‖₂/‖v_exact‖₂ over fluid particles, pooled over output times t > 0.
+    pub l2_error: Option<Real>,
+    /// The same at the last output time only.
+    pub l2_error_final: Option<Real>,
+    /// Exact steady centreline velocity.
+    pub steady_max_exact: Option<Real>,
+    /// Velocity overshoot (start-up flows with one).
+    pub overshoot: Option<Overshoot>,
+    /// Provenance.
+    pub provenance: Provenance,
+}

@@ -1,0 +1,411 @@
+//! `mss run`: a scene from config to run directory.
+//!
+//! RUN_DIR holds the resolved config (config.toml), run.log, summary.json,
+//! profiles.csv (cross-channel bins at output times), centreline.csv (centreline velocity
+//! every few steps, with the exact value where known), fluid.pvd + fluid_NNNNN.vtu
+//! (particles at output times) and walls.vtu.
+
+use crate::analytic::Startup;
+use crate::config::{AnalyticCase, Config, GeometryKind};
+use crate::coupling::{Coupling, InProcess};
+use crate::geometry::Geometry;
+use crate::output::log::Log;
+use crate::output::profiles;
+use crate::output::summary::{Overshoot, Provenance, Summary};
+use crate::output::vtk::{Field, Series, write_vtu};
+use crate::solver::{Params, Solver};
+use anyhow::Context;
+use micro_pool::ModelParams;
+use micro_pool::math::Real;
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// How the micro model is run.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Backend {
+    /// In this process.
+    InProcess,
+}
+
+/// Options of a run beyond the config.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// Run directory.
+    pub out: PathBuf,
+    /// Show a progress bar (when stderr is a terminal) instead of log lines.
+    pub progress: bool,
+    /// Micro backend.
+    pub backend: Backend,
+}
+
+impl RunOptions {
+    /// Defaults for a config: RUN_DIR = runs/<name>, progress bar on a terminal.
+    pub fn for_config(cfg: &Config) -> Self {
+        RunOptions {
+            out: cfg.default_out_dir(),
+            progress: std::io::stderr().is_terminal(),
+            backend: Backend::InProcess,
+        }
+    }
+}
+
+/// Build the scene geometry.
+pub fn geometry(cfg: &Config) -> Geometry {
+    let g = &cfg.raw.geometry;
+    match g.kind {
+        GeometryKind::Channel => Geometry::channel(g.length, g.width, cfg.spacing, 2.0 * cfg.h),
+    }
+}
+
+/// The analytic solution of the scene, if any.
+pub fn analytic(cfg: &Config) -> Option<Startup> {
+    let r = &cfg.raw;
+    let base = Startup {
+        h: 0.5 * r.geometry.width,
+        f: r.physics.force[0],
+        rho: r.physics.c1,
+        eta_s: 1.0,
+        eta_p: 0.0,
+        lambda: 0.0,
+    };
+    match (r.analysis.analytic, &r.model) {
+        (AnalyticCase::None, _) => None,
+        (AnalyticCase::PoiseuilleStartup, _) => Some(base),
+        (AnalyticCase::WatersKing, ModelParams::OldroydB(p) | ModelParams::Ucm(p)) => {
+            Some(Startup {
+                eta_s: r.physics.c2,
+                eta_p: 1.0 - r.physics.c2,
+                lambda: p.lambda,
+                ..base
+            })
+        }
+        (AnalyticCase::WatersKing, _) => None,
+    }
+}
+
+/// Build the coupling backend for a config.
+pub fn coupling(
+    cfg: &Config,
+    fluid: usize,
+    backend: &Backend,
+) -> anyhow::Result<Box<dyn Coupling>> {
+    match backend {
+        Backend::InProcess => Ok(Box::new(InProcess::new(
+            &cfg.raw.model,
+            fluid,
+            cfg.raw.seed,
+        )?)),
+    }
+}
+
+fn create_dir(dir: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("{}: cannot create the run directory", dir.display()))?;
+    let probe = dir.join(".write-test");
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("{}: the run directory is not writable", dir.display()))?;
+    std::fs::remove_file(probe).ok();
+    Ok(())
+}
+
+/// Centreline particles: |y| < one spacing.
+fn centreline_mean(solver: &Solver) -> (Real, Real) {
+    let s = solver.geom.spacing;
+    let (mut n, mut v, mut y) = (0usize, 0.0, 0.0);
+    for (x, u) in solver.x.iter().zip(&solver.v) {
+        if x.y.abs() < s {
+            n += 1;
+            v += u.x;
+            y += x.y.abs();
+        }
+    }
+    if n == 0 {
+        (Real::NAN, 0.0)
+    } else {
+        (v / n as Real, y / n as Real)
+    }
+}
+
+fn fields(solver: &Solver) -> Vec<Field> {
+    let eta = solver.eta0_p;
+    let c2 = solver.params.c2;
+    let scale = if eta > 0.0 { (1.0 - c2) / eta } else { 0.0 };
+    vec![
+        Field::Vector(
+            "velocity",
+            solver.v.iter().map(|v| [v.x, v.y, 0.0]).collect(),
+        ),
+        Field::Scalar("pressure", solver.p.clone()),
+        Field::Scalar("density", solver.rho.clone()),
+        Field::Tensor(
+            "stress",
+            solver
+                .sigma
+                .iter()
+                .map(|s| [s[0], s[1], 0.0, s[1], s[2], 0.0, 0.0, 0.0, 0.0])
+                .collect(),
+        ),
+        Field::Tensor(
+            "polymer_stress",
+            solver
+                .sigma_p
+                .iter()
+                .map(|m| {
+                    let t = m.transpose() * scale;
+                    std::array::from_fn(|k| t.as_slice()[k])
+                })
+                .collect(),
+        ),
+        Field::Scalar(
+            "shear_rate",
+            solver
+                .kappa
+                .iter()
+                .map(|k| {
+                    let d = 0.5 * (k + k.transpose());
+                    (2.0 * d.component_mul(&d).sum()).sqrt()
+                })
+                .collect(),
+        ),
+    ]
+}
+
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    next_report: u64,
+    total: u64,
+    start: Instant,
+}
+
+impl Progress {
+    fn new(total: u64, show_bar: bool) -> Self {
+        let bar = show_bar.then(|| {
+            let b = indicatif::ProgressBar::new(total);
+            b.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{elapsed_precise} [{bar:40.cyan/blue}] {pos}/{len} steps, ETA {eta} {msg}",
+                )
+                .expect("valid template")
+                .progress_chars("=> "),
+            );
+            b
+        });
+        Progress {
+            bar,
+            next_report: total / 10,
+            total,
+            start: Instant::now(),
+        }
+    }
+
+    fn update(&mut self, step: u64, time: Real, log: &mut Log) {
+        if let Some(b) = &self.bar {
+            if step.is_multiple_of(16) || step == self.total {
+                b.set_position(step);
+                b.set_message(format!("t = {time:.3} τe"));
+            }
+        } else if step >= self.next_report && self.total > 0 {
+            let el = self.start.elapsed().as_secs_f64();
+            let eta = el * (self.total - step) as Real / step.max(1) as Real;
+            log.line(&format!(
+                "step {step}/{} ({:.0} %), t = {time:.3} τe, elapsed {el:.1} s, ETA {eta:.1} s",
+                self.total,
+                100.0 * step as Real / self.total as Real
+            ));
+            self.next_report += (self.total / 10).max(1);
+        }
+    }
+
+    fn finish(&self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
+
+/// Run a scene; returns its summary (also written to RUN_DIR/summary.json).
+pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
+    let out = &opts.out;
+    create_dir(out)?;
+    let show_bar = opts.progress && std::io::stderr().is_terminal();
+    std::fs::write(out.join("config.toml"), cfg.resolved_toml()).context("writing config.toml")?;
+    let mut log = Log::create(out, !show_bar)?;
+    let geom = geometry(cfg);
+    let nf = geom.fluid.len();
+    log.line(&format!("scene {} from {}", cfg.name(), cfg.source));
+    log.line(&format!(
+        "{} fluid and {} wall particles, spacing {} b, h = {} b, Δt = {:.4e} τe, {} steps",
+        nf,
+        geom.wall.len(),
+        cfg.spacing,
+        cfg.h,
+        cfg.dt,
+        cfg.steps()
+    ));
+    let mut coupling = coupling(cfg, nf, &opts.backend)?;
+    log.line(&format!("micro: {}", coupling.describe()));
+    let eta0_p = coupling.eta0();
+    let tau_d = coupling.relaxation_times().tau_d;
+    write_vtu(&out.join("walls.vtu"), "walls", &geom.wall, vec![])?;
+    let mut solver = Solver::new(Params::from_config(cfg), geom, cfg.h, eta0_p);
+    let exact = analytic(cfg);
+    let half = 0.5 * cfg.raw.geometry.width;
+
+    let mut prof = std::io::BufWriter::new(std::fs::File::create(out.join("profiles.csv"))?);
+    writeln!(prof, "{}", profiles::HEADER)?;
+    let mut series = Series::new(out, "fluid");
+    let (mut l2_num, mut l2_den) = (0.0, 0.0);
+    let mut l2_final = None;
+    let mut write_output = |solver: &Solver,
+                            prof: &mut std::io::BufWriter<std::fs::File>,
+                            series: &mut Series|
+     -> anyhow::Result<()> {
+        let t = solver.time;
+        let bins = profiles::bin(
+            half,
+            solver.geom.spacing,
+            &solver.x,
+            &solver.v,
+            &solver.sigma,
+            &solver.rho,
+        );
+        let ex_bins = exact.map(|e| e.velocity(&bins.iter().map(|b| b.y).collect::<Vec<_>>(), t));
+        profiles::write(prof, t, &bins, ex_bins.as_deref())?;
+        prof.flush()?;
+        if let Some(e) = exact.filter(|_| t > 0.0) {
+            let ys: Vec<Real> = solver.x.iter().map(|x| x.y).collect();
+            let ev = e.velocity(&ys, t);
+            let (mut num, mut den) = (0.0, 0.0);
+            for (u, ue) in solver.v.iter().zip(&ev) {
+                num += (u.x - ue) * (u.x - ue);
+                den += ue * ue;
+            }
+            l2_num += num;
+            l2_den += den;
+            l2_final = Some((num / den).sqrt());
+        }
+        series.write(t, &solver.x, fields(solver))
+    };
+    write_output(&solver, &mut prof, &mut series)?;
+
+    let steps = cfg.steps();
+    let interval = cfg.raw.time.output_interval;
+    let mut next_out = interval;
+    let every = (steps / 2000).max(1);
+    let mut centre: Vec<(Real, Real, Real)> = vec![(0.0, 0.0, 0.5 * cfg.spacing)];
+    let (mut dmax, mut dsq, mut fallbacks) = (0.0 as Real, 0.0, 0u64);
+    let mut progress = Progress::new(steps, show_bar);
+    let start = Instant::now();
+    for _ in 0..steps {
+        let info = match solver.step(coupling.as_mut()) {
+            Ok(i) => i,
+            Err(e) => {
+                progress.finish();
+                log.line(&format!("stopped: {e}"));
+                coupling.shutdown().ok();
+                return Err(anyhow::Error::new(e).context(format!("run {} stopped", cfg.name())));
+            }
+        };
+        dmax = dmax.max(info.density_max);
+        dsq += info.density_rms * info.density_rms;
+        fallbacks += info.fallbacks as u64;
+        if solver.step.is_multiple_of(every) || solver.step == steps {
+            let (v, y) = centreline_mean(&solver);
+            centre.push((solver.time, v, y));
+        }
+        if solver.time >= next_out - 0.5 * cfg.dt || solver.step == steps {
+            write_output(&solver, &mut prof, &mut series)?;
+            while next_out <= solver.time + 0.5 * cfg.dt {
+                next_out += interval;
+            }
+        }
+        progress.update(solver.step, solver.time, &mut log);
+    }
+    progress.finish();
+    let wall = start.elapsed().as_secs_f64();
+    coupling.shutdown()?;
+
+    // Centreline series and overshoot.
+    let y_c = centre.iter().skip(1).map(|c| c.2).sum::<Real>() / (centre.len() - 1).max(1) as Real;
+    let mut cl = std::io::BufWriter::new(std::fs::File::create(out.join("centreline.csv"))?);
+    writeln!(cl, "time,vx,vx_exact")?;
+    for &(t, v, _) in &centre {
+        let ex = exact
+            .map(|e| format!("{:.9e}", e.velocity(&[y_c], t)[0]))
+            .unwrap_or_default();
+        writeln!(cl, "{t:.9e},{v:.9e},{ex}")?;
+    }
+    cl.flush()?;
+    let overshoot = exact.and_then(|e| {
+        let (et, ev) = e.first_peak(y_c, cfg.raw.time.end)?;
+        let (st, sv) = first_peak(&centre)?;
+        Some(Overshoot {
+            peak_time: st,
+            peak_value: sv,
+            exact_peak_time: et,
+            exact_peak_value: ev,
+            time_error: ((st - et) / et).abs(),
+            value_error: ((sv - ev) / ev).abs(),
+        })
+    });
+
+    let summary = Summary {
+        scene: cfg.name().to_string(),
+        model: coupling.model().to_string(),
+        coupling: coupling.describe(),
+        steps: solver.step,
+        time: solver.time,
+        dt: cfg.dt,
+        wall_seconds: wall,
+        particles: nf,
+        wall_particles: solver.geom.wall.len(),
+        particle_steps_per_second: (nf as Real * solver.step as Real) / wall,
+        density_fluctuation_max: dmax,
+        density_fluctuation_rms: (dsq / solver.step.max(1) as Real).sqrt(),
+        msph_fallbacks: fallbacks,
+        step_limits: cfg.limits,
+        eta0_p,
+        tau_d,
+        analytic_case: cfg.raw.analysis.analytic.name().to_string(),
+        l2_error: exact.map(|_| (l2_num / l2_den).sqrt()),
+        l2_error_final: l2_final,
+        steady_max_exact: exact.map(|e| e.steady_max()),
+        overshoot,
+        provenance: Provenance::of(cfg),
+    };
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    log.line(&format!(
+        "done: {} steps in {wall:.2} s ({:.3} M particle-steps/s), max |ρ−1| = {:.3e}{}",
+        solver.step,
+        summary.particle_steps_per_second / 1e6,
+        dmax,
+        summary
+            .l2_error
+            .map(|e| format!(", l2 error {e:.4}"))
+            .unwrap_or_default()
+    ));
+    Ok(summary)
+}
+
+/// First maximum of a sampled series that stays a maximum over the next few samples
+/// (robust to step-to-step noise), refined by a parabola through its neighbours.
+fn first_peak(series: &[(Real, Real, Real)]) -> Option<(Real, Real)> {
+    let w = 8;
+    let n = series.len();
+    let i = (1..n.saturating_sub(w)).find(|&i| {
+        let u = series[i].1;
+        u >= series[i - 1].1 && (i + 1..=i + w).all(|j| series[j].1 <= u)
+    })?;
+    let (a, b, c) = (series[i - 1].1, series[i].1, series[i + 1].1);
+    let (t0, t1) = (series[i - 1].0, series[i].0);
+    let denom = a - 2.0 * b + c;
+    if denom.abs() < 1e-300 {
+        return Some((series[i].0, b));
+    }
+    let off = 0.5 * (a - c) / denom;
+    Some((series[i].0 + off * (t1 - t0), b - 0.25 * (a - c) * off))
+}

@@ -1,0 +1,9 @@
+//! SPH building blocks, one file per published method (SPEC §2).
+
+pub mod cells;
+pub mod eos;
+pub mod kernel;
+pub mod msph;
+pub mod walls;
+pub mod xsph;
+pub mod xu_shifting;
