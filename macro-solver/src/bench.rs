@@ -20,6 +20,8 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 5)]
         repeats: usize,
     },
+    /// Slip-link micro model: ns per chain-step (1 thread and all) and bytes per chain.
+    Micro(crate::cli_bench_micro::MicroArgs),
 }
 
 /// A 3304-particle straight channel scene (59 × 56 spacings ≈ the paper's 3304).
@@ -76,6 +78,7 @@ fn time_steps(cfg: &Config, steps: u64, repeats: usize) -> anyhow::Result<(f64, 
 /// Run a benchmark.
 pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
     match cmd {
+        BenchCommand::Micro(a) => crate::cli_bench_micro::run(&a)?,
         BenchCommand::Sph { steps, repeats } => {
             let all = rayon::current_num_threads();
             println!(

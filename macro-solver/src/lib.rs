@@ -4,6 +4,8 @@
 
 pub mod analytic;
 pub mod bench;
+pub mod cli_bench_micro;
+pub mod cli_rheo;
 pub mod config;
 pub mod coupling;
 pub mod geometry;

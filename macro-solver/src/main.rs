@@ -39,6 +39,8 @@ enum Command {
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(macro_solver::bench::BenchCommand),
+    /// Bulk rheology of the slip-link melt (equilibrium, shear, LVE).
+    Rheo(macro_solver::cli_rheo::RheoArgs),
 }
 
 fn load(config: Option<&PathBuf>) -> anyhow::Result<Config> {
@@ -71,6 +73,7 @@ fn main_inner() -> anyhow::Result<()> {
             println!("{}", macro_solver::report::check(&cfg));
         }
         Command::Bench(b) => macro_solver::bench::run(b)?,
+        Command::Rheo(r) => macro_solver::cli_rheo::run(r)?,
     }
     Ok(())
 }

@@ -1,5 +1,10 @@
 //! Bulk rheology drivers (SPEC §4): homogeneous flow of independent slip-link ensembles,
 //! run in-process through the same [`MicroModel`](crate::MicroModel) code as a coupled run.
 
+pub mod bulk;
+pub mod correlator;
 pub mod equilibrium;
+pub mod lve;
+pub mod maxwell;
+pub mod shear;
 pub mod stats;

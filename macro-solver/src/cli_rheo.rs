@@ -1,0 +1,382 @@
+//! `mss rheo ...`: bulk rheology of the slip-link melt (SPEC §4), each subcommand writing
+//! CSV files and `summary.json` to `--out DIR`.
+
+use anyhow::Context;
+use micro_pool::models::slip_link::SlipLinkParams;
+use micro_pool::rheo::{equilibrium, lve, shear};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Model and run options every rheology command shares.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Common {
+    /// Z0.
+    #[arg(long, default_value_t = 7.0)]
+    pub z0: f64,
+    /// a-create (a); 4/3 reproduces the paper's ⟨Z⟩eq, 1 is the literal rule.
+    #[arg(long, default_value_t = 4.0 / 3.0)]
+    pub a_create: f64,
+    /// Give each end half of the CR merge defect.
+    #[arg(long)]
+    pub cr_defect_to_ends: bool,
+    /// Chains per ensemble.
+    #[arg(long, default_value_t = 500)]
+    pub chains: usize,
+    /// Independent ensembles.
+    #[arg(long, default_value_t = 8)]
+    pub ensembles: usize,
+    /// Time step (τe).
+    #[arg(long, default_value_t = 0.02)]
+    pub dt: f64,
+    /// Equilibration before measuring (τe).
+    #[arg(long, default_value_t = 1500.0)]
+    pub t_equil: f64,
+    /// Run seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output directory.
+    #[arg(long, default_value = "out/rheo")]
+    pub out: PathBuf,
+}
+
+impl Common {
+    fn params(&self) -> anyhow::Result<SlipLinkParams> {
+        let mut p = SlipLinkParams::new(self.z0, self.chains);
+        p.a_create = self.a_create;
+        p.cr_defect_to_ends = self.cr_defect_to_ends;
+        p.validate()?;
+        Ok(p)
+    }
+}
+
+/// `mss rheo` subcommands.
+#[derive(Debug, clap::Subcommand)]
+pub enum RheoCommand {
+    /// ⟨Z⟩, sd(Z), P(Z) against Poisson, strand lengths, σ_eq, hooking rate.
+    Equilibrium {
+        /// Shared options.
+        #[command(flatten)]
+        common: Common,
+        /// Sampling time (τe).
+        #[arg(long, default_value_t = 2000.0)]
+        t_run: f64,
+        /// Sampling interval (τe).
+        #[arg(long, default_value_t = 5.0)]
+        sample_every: f64,
+    },
+    /// Steady simple shear η(γ̇), N1, Z/⟨Z⟩eq, hooking rate and ⟨s_end⟩ against γ̇.
+    Shear {
+        /// Shared options.
+        #[command(flatten)]
+        common: Common,
+        /// Shear rates γ̇ τe, comma separated.
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "1e-4,3e-4,1e-3,3e-3,1e-2,3e-2"
+        )]
+        rates: Vec<f64>,
+        /// Minimum run time per rate (τe).
+        #[arg(long, default_value_t = 3000.0)]
+        t_min: f64,
+        /// Strain per rate: each rate runs strain/γ̇, clamped to [t-min, t-max].
+        #[arg(long, default_value_t = 30.0)]
+        strain: f64,
+        /// Maximum run time per rate (τe).
+        #[arg(long, default_value_t = 6000.0)]
+        t_max: f64,
+        /// Fraction of each run discarded before averaging.
+        #[arg(long, default_value_t = 0.4)]
+        discard: f64,
+        /// Longest relaxation time τd for Wi = γ̇ τd (τe); default: the cache value.
+        #[arg(long)]
+        tau_d: Option<f64>,
+    },
+    /// G(t) by step strain and Green–Kubo, G′, G″, τ, η0, G(0+).
+    Lve {
+        /// Shared options.
+        #[command(flatten)]
+        common: Common,
+        /// Step strain γ.
+        #[arg(long, default_value_t = 0.2)]
+        strain: f64,
+        /// Relaxation time recorded after the step (τe).
+        #[arg(long, default_value_t = 3000.0)]
+        t_step: f64,
+        /// Green–Kubo sampling time (τe); 0 skips it.
+        #[arg(long, default_value_t = 10000.0)]
+        t_gk: f64,
+        /// Green–Kubo sampling interval (τe).
+        #[arg(long, default_value_t = 0.2)]
+        gk_every: f64,
+    },
+}
+
+/// Arguments of `mss rheo`.
+#[derive(Debug, clap::Args)]
+pub struct RheoArgs {
+    /// What to measure.
+    #[command(subcommand)]
+    pub command: RheoCommand,
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> anyhow::Result<()> {
+    let p = dir.join(name);
+    std::fs::write(&p, text).with_context(|| format!("writing {}", p.display()))
+}
+
+fn progress(what: &'static str) -> impl FnMut(f64) {
+    let mut last = -1.0;
+    move |f: f64| {
+        if f - last >= 0.1 {
+            eprintln!("{what}: {:.0} %", 100.0 * f);
+            last = f;
+        }
+    }
+}
+
+/// Runs a `mss rheo` command.
+pub fn run(args: RheoArgs) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    match args.command {
+        RheoCommand::Equilibrium {
+            common,
+            t_run,
+            sample_every,
+        } => {
+            let cfg = equilibrium::EquilibriumConfig {
+                params: common.params()?,
+                ensembles: common.ensembles,
+                dt: common.dt,
+                t_equil: common.t_equil,
+                t_run,
+                sample_every,
+                seed: common.seed,
+            };
+            std::fs::create_dir_all(&common.out)?;
+            let r = equilibrium::run(&cfg, progress("equilibrium"));
+            let mut z = String::from("z,p,poisson\n");
+            for (i, p) in r.z_hist.iter().enumerate() {
+                let _ = writeln!(z, "{i},{p:.6e},{:.6e}", r.poisson[i]);
+            }
+            write(&common.out, "z_distribution.csv", &z)?;
+            let mut s = String::from("length,density\n");
+            for (i, d) in r.strand_hist.iter().enumerate() {
+                let _ = writeln!(
+                    s,
+                    "{:.4},{d:.6e}",
+                    (i as f64 + 0.5) * equilibrium::STRAND_BIN
+                );
+            }
+            write(&common.out, "strand_lengths.csv", &s)?;
+            let summary = serde_json::json!({
+                "command": std::env::args().collect::<Vec<_>>().join(" "),
+                "z_mean": r.z_mean, "z_mean_err": r.z_mean_err,
+                "z_sd": r.z_sd, "z_sd_err": r.z_sd_err, "var_over_mean": r.var_over_mean,
+                "strand_mean": r.strand_mean, "s_end_mean": r.s_end_mean,
+                "l_mean": r.l_mean, "l_sd": r.l_sd,
+                "sigma_eq": r.sigma_eq, "sigma_eq_err": r.sigma_eq_err, "s_diag": r.s_diag,
+                "hooking_raw": r.hooking_raw, "hooking_survived": r.hooking_survived,
+                "dehooking": r.dehooking, "samples": r.samples,
+                "statistics": format!("{} ensembles × {} chains, {} samples every {} τe after {} τe, Δt = {}",
+                    cfg.ensembles, cfg.params.chains, r.samples, sample_every, cfg.t_equil, cfg.dt),
+                "seconds": t0.elapsed().as_secs_f64(),
+            });
+            write(
+                &common.out,
+                "summary.json",
+                &serde_json::to_string_pretty(&summary)?,
+            )?;
+            println!(
+                "⟨Z⟩ = {:.3} ± {:.3}, sd(Z) = {:.3} ± {:.3}, var/mean = {:.3}; strand {:.3} a, ⟨s_end⟩ = {:.3} a, sd(L) = {:.3} a; σ_eq = {:.4} ± {:.4}; hooking {:.4}/τe (raw {:.3}) → {}",
+                r.z_mean,
+                r.z_mean_err,
+                r.z_sd,
+                r.z_sd_err,
+                r.var_over_mean,
+                r.strand_mean,
+                r.s_end_mean,
+                r.l_sd,
+                r.sigma_eq,
+                r.sigma_eq_err,
+                r.hooking_survived,
+                r.hooking_raw,
+                common.out.display()
+            );
+        }
+        RheoCommand::Shear {
+            common,
+            rates,
+            t_min,
+            strain,
+            t_max,
+            discard,
+            tau_d,
+        } => {
+            let params = common.params()?;
+            let tau_d = tau_d.unwrap_or(params.relaxation_times().tau_d);
+            let cfg = shear::ShearConfig {
+                params,
+                ensembles: common.ensembles,
+                dt: common.dt,
+                t_equil: common.t_equil,
+                rates,
+                t_min,
+                t_max,
+                strain,
+                discard,
+                sample_every: 5.0,
+                seed: common.seed,
+            };
+            std::fs::create_dir_all(&common.out)?;
+            let pts = shear::run(&cfg, |s| eprintln!("{s}"));
+            let z_eq = pts[0].z;
+            let mut csv = String::from(
+                "rate,wi,eta,eta_err,n1,n1_err,n2,z,z_err,z_over_zeq,s_end,hooking,hooking_raw,t_total,t_avg\n",
+            );
+            for p in &pts {
+                let _ = writeln!(
+                    csv,
+                    "{:.4e},{:.4e},{:.5e},{:.3e},{:.5e},{:.3e},{:.4e},{:.5},{:.4},{:.5},{:.5},{:.5},{:.5},{},{}",
+                    p.rate,
+                    p.rate * tau_d,
+                    p.eta,
+                    p.eta_err,
+                    p.n1,
+                    p.n1_err,
+                    p.n2,
+                    p.z,
+                    p.z_err,
+                    p.z / z_eq,
+                    p.s_end,
+                    p.hooking,
+                    p.hooking_raw,
+                    p.t_total,
+                    p.t_avg
+                );
+            }
+            write(&common.out, "steady_shear.csv", &csv)?;
+            let mut tr = String::from("rate,t,sxy,n1,z\n");
+            for p in &pts {
+                for s in &p.series {
+                    let _ = writeln!(
+                        tr,
+                        "{:.4e},{},{:.5e},{:.5e},{:.5}",
+                        p.rate, s[0], s[1], s[2], s[3]
+                    );
+                }
+            }
+            write(&common.out, "startup.csv", &tr)?;
+            let low = pts.iter().find(|p| p.rate > 0.0);
+            let summary = serde_json::json!({
+                "command": std::env::args().collect::<Vec<_>>().join(" "),
+                "tau_d": tau_d,
+                "eta0_per_chain": low.map(|p| p.eta), "eta0_per_chain_err": low.map(|p| p.eta_err),
+                "eta0_per_entanglement": low.map(|p| p.eta / cfg.params.z0),
+                "eta0_rate": low.map(|p| p.rate),
+                "z_eq": z_eq,
+                "points": pts.iter().map(|p| serde_json::json!({
+                    "rate": p.rate, "wi": p.rate * tau_d, "eta": p.eta, "eta_err": p.eta_err,
+                    "n1": p.n1, "n1_err": p.n1_err, "n2": p.n2, "z_over_zeq": p.z / z_eq,
+                    "hooking": p.hooking, "hooking_raw": p.hooking_raw, "s_end": p.s_end,
+                })).collect::<Vec<_>>(),
+                "statistics": format!("{} ensembles × {} chains, Δt = {}, each rate max({} τe, {}/γ̇), first {} discarded, errors between ensembles",
+                    cfg.ensembles, cfg.params.chains, cfg.dt, t_min, strain, discard),
+                "seconds": t0.elapsed().as_secs_f64(),
+            });
+            write(
+                &common.out,
+                "summary.json",
+                &serde_json::to_string_pretty(&summary)?,
+            )?;
+            println!("wrote {}", common.out.display());
+        }
+        RheoCommand::Lve {
+            common,
+            strain,
+            t_step,
+            t_gk,
+            gk_every,
+        } => {
+            let cfg = lve::LveConfig {
+                params: common.params()?,
+                ensembles: common.ensembles,
+                dt: common.dt,
+                t_equil: common.t_equil,
+                strain,
+                t_step,
+                t_gk,
+                gk_every,
+                seed: common.seed,
+            };
+            std::fs::create_dir_all(&common.out)?;
+            let r = lve::run(&cfg, |s| eprintln!("{s}"));
+            let mut g = String::from("method,t,g,g_err,g_fit\n");
+            for (name, rel) in
+                std::iter::once(("step", &r.step)).chain(r.gk.iter().map(|x| ("green-kubo", x)))
+            {
+                for s in &rel.g {
+                    let _ = writeln!(
+                        g,
+                        "{name},{:.5e},{:.5e},{:.3e},{:.5e}",
+                        s[0],
+                        s[1],
+                        s[2],
+                        rel.spectrum.g_t(s[0])
+                    );
+                }
+            }
+            write(&common.out, "g_t.csv", &g)?;
+            let mut d = String::from("method,omega,g1,g2\n");
+            for (name, rel) in
+                std::iter::once(("step", &r.step)).chain(r.gk.iter().map(|x| ("green-kubo", x)))
+            {
+                for i in 0..=60 {
+                    let w = 10f64.powf(-5.0 + 6.0 * i as f64 / 60.0);
+                    let (a, b) = rel.spectrum.dynamic(w);
+                    let _ = writeln!(d, "{name},{w:.5e},{a:.5e},{b:.5e}");
+                }
+            }
+            write(&common.out, "dynamic_moduli.csv", &d)?;
+            let z0 = cfg.params.z0;
+            let rel = |x: &lve::Relaxation| {
+                serde_json::json!({
+                    "eta0": x.eta0, "tau_w": x.tau_w, "crossover": x.crossover, "tau_terminal": x.tau_terminal,
+                    "modes": x.spectrum,
+                })
+            };
+            let summary = serde_json::json!({
+                "command": std::env::args().collect::<Vec<_>>().join(" "),
+                "tau_longest": r.step.tau_terminal,
+                "tau_w": r.step.tau_w, "crossover": r.step.crossover,
+                "eta0": r.step.eta0, "eta0_err": r.eta0_err,
+                "eta0_per_chain": r.step.eta0, "eta0_per_entanglement": r.step.eta0 / z0,
+                "g0": r.g0, "g0_err": r.g0_err,
+                "step_strain": rel(&r.step),
+                "green_kubo": r.gk.as_ref().map(rel),
+                "paper_tau_d": 630.0,
+                "statistics": format!("{} ensembles × {} chains, Δt = {}, step ±{} with shared noise over {} τe, Green–Kubo {} τe sampled every {} τe; errors between ensembles",
+                    cfg.ensembles, cfg.params.chains, cfg.dt, strain, t_step, t_gk, gk_every),
+                "seconds": t0.elapsed().as_secs_f64(),
+            });
+            write(
+                &common.out,
+                "summary.json",
+                &serde_json::to_string_pretty(&summary)?,
+            )?;
+            println!(
+                "G(0+) = {:.4} ± {:.4}, η0 = {:.2} ± {:.2} per chain ({:.2} per entanglement), ⟨τ⟩w = {:.1}, 1/ω× = {:.1}, terminal {:.1} τe (paper τd ≈ 630) → {}",
+                r.g0,
+                r.g0_err,
+                r.step.eta0,
+                r.eta0_err,
+                r.step.eta0 / z0,
+                r.step.tau_w,
+                r.step.crossover,
+                r.step.tau_terminal,
+                common.out.display()
+            );
+        }
+    }
+    Ok(())
+}
