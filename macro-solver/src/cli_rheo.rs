@@ -1,9 +1,10 @@
 //! `mss rheo ...`: bulk rheology of the slip-link melt (SPEC §4), each subcommand writing
 //! CSV files and `summary.json` to `--out DIR`.
 
+use crate::rheo_plot::{Series, chart};
 use anyhow::Context;
 use micro_pool::models::slip_link::SlipLinkParams;
-use micro_pool::rheo::{equilibrium, lve, shear};
+use micro_pool::rheo::{elongation, equilibrium, lve, shear};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -63,6 +64,11 @@ pub enum RheoCommand {
         /// Sampling interval (τe).
         #[arg(long, default_value_t = 5.0)]
         sample_every: f64,
+        /// Build the ensembles by the cheap equilibration (one template per 16
+        /// particles, snapshots 150 τe apart, after --t-equil τe) and sample them with no
+        /// further equilibration.
+        #[arg(long)]
+        cheap: bool,
     },
     /// Steady simple shear η(γ̇), N1, Z/⟨Z⟩eq, hooking rate and ⟨s_end⟩ against γ̇.
     Shear {
@@ -110,6 +116,24 @@ pub enum RheoCommand {
         #[arg(long, default_value_t = 0.2)]
         gk_every: f64,
     },
+    /// Transient uniaxial elongation η_E+(t) against 3η0+(t) from the LVE.
+    Elongation {
+        /// Shared options.
+        #[command(flatten)]
+        common: Common,
+        /// Elongation rates ε̇ τe, comma separated.
+        #[arg(long, value_delimiter = ',', default_value = "1e-3,5e-3,1e-2,1.5e-2")]
+        rates: Vec<f64>,
+        /// Hencky strain to reach.
+        #[arg(long, default_value_t = 4.0)]
+        strain: f64,
+        /// Longest run (τe).
+        #[arg(long, default_value_t = 4000.0)]
+        t_max: f64,
+        /// `summary.json` of `mss rheo lve` (its step-strain spectrum gives 3η0+(t)).
+        #[arg(long)]
+        lve: Option<PathBuf>,
+    },
 }
 
 /// Arguments of `mss rheo`.
@@ -143,12 +167,22 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
             common,
             t_run,
             sample_every,
+            cheap,
         } => {
+            let mut params = common.params()?;
+            if cheap {
+                params.equilibration = Some(
+                    micro_pool::models::slip_link::equilibration::Equilibration {
+                        time: common.t_equil,
+                        ..Default::default()
+                    },
+                );
+            }
             let cfg = equilibrium::EquilibriumConfig {
-                params: common.params()?,
+                params,
                 ensembles: common.ensembles,
                 dt: common.dt,
-                t_equil: common.t_equil,
+                t_equil: if cheap { 0.0 } else { common.t_equil },
                 t_run,
                 sample_every,
                 seed: common.seed,
@@ -186,6 +220,48 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
                 &common.out,
                 "summary.json",
                 &serde_json::to_string_pretty(&summary)?,
+            )?;
+            chart(
+                &common.out.join("z_distribution.png"),
+                &format!("P(Z), ⟨Z⟩ = {:.2} ± sd {:.2}", r.z_mean, r.z_sd),
+                "Z (slip-links per chain)",
+                "P(Z)",
+                false,
+                false,
+                &[
+                    Series::dots(
+                        "slip-link",
+                        r.z_hist
+                            .iter()
+                            .enumerate()
+                            .map(|(i, p)| (i as f64, *p))
+                            .collect(),
+                    ),
+                    Series::line(
+                        "Poisson, same mean",
+                        r.poisson
+                            .iter()
+                            .enumerate()
+                            .map(|(i, p)| (i as f64, *p))
+                            .collect(),
+                    ),
+                ],
+            )?;
+            chart(
+                &common.out.join("strand_lengths.png"),
+                &format!("strand lengths, mean {:.3} a", r.strand_mean),
+                "|r| (a)",
+                "density",
+                false,
+                false,
+                &[Series::line(
+                    "slip-link",
+                    r.strand_hist
+                        .iter()
+                        .enumerate()
+                        .map(|(i, d)| ((i as f64 + 0.5) * equilibrium::STRAND_BIN, *d))
+                        .collect(),
+                )],
             )?;
             println!(
                 "⟨Z⟩ = {:.3} ± {:.3}, sd(Z) = {:.3} ± {:.3}, var/mean = {:.3}; strand {:.3} a, ⟨s_end⟩ = {:.3} a, sd(L) = {:.3} a; σ_eq = {:.4} ± {:.4}; hooking {:.4}/τe (raw {:.3}) → {}",
@@ -289,6 +365,55 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
                 "summary.json",
                 &serde_json::to_string_pretty(&summary)?,
             )?;
+            let sheared: Vec<&shear::ShearPoint> = pts.iter().filter(|p| p.rate > 0.0).collect();
+            chart(
+                &common.out.join("steady_shear.png"),
+                "steady shear: η and N1/γ̇ per chain",
+                "γ̇ τe",
+                "σe τe",
+                true,
+                true,
+                &[
+                    Series::dots("η", sheared.iter().map(|p| (p.rate, p.eta)).collect()),
+                    Series::dots(
+                        "N1/γ̇",
+                        sheared.iter().map(|p| (p.rate, p.n1 / p.rate)).collect(),
+                    ),
+                ],
+            )?;
+            chart(
+                &common.out.join("z_vs_wi.png"),
+                &format!("Z/⟨Z⟩eq against Wi = γ̇ τd (τd = {tau_d:.0} τe)"),
+                "Wi",
+                "Z/⟨Z⟩eq",
+                true,
+                false,
+                &[Series::dots(
+                    "slip-link",
+                    sheared
+                        .iter()
+                        .map(|p| (p.rate * tau_d, p.z / z_eq))
+                        .collect(),
+                )],
+            )?;
+            chart(
+                &common.out.join("hooking.png"),
+                "hooking rate (survival-filtered) and ⟨s_end⟩ against γ̇",
+                "γ̇ τe",
+                "per chain per τe  /  a",
+                true,
+                false,
+                &[
+                    Series::dots(
+                        "hooking rate",
+                        sheared.iter().map(|p| (p.rate, p.hooking)).collect(),
+                    ),
+                    Series::dots(
+                        "⟨s_end⟩",
+                        sheared.iter().map(|p| (p.rate, p.s_end)).collect(),
+                    ),
+                ],
+            )?;
             println!("wrote {}", common.out.display());
         }
         RheoCommand::Lve {
@@ -341,7 +466,9 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
             let z0 = cfg.params.z0;
             let rel = |x: &lve::Relaxation| {
                 serde_json::json!({
-                    "eta0": x.eta0, "tau_w": x.tau_w, "crossover": x.crossover, "tau_terminal": x.tau_terminal,
+                    "eta0": x.eta0, "eta0_err": x.eta0_err, "tau_w": x.tau_w, "tau_w_err": x.tau_w_err,
+                "crossover": x.crossover, "crossover_err": x.crossover_err,
+                "tau_terminal": x.tau_terminal, "tau_terminal_err": x.tau_terminal_err,
                     "modes": x.spectrum,
                 })
             };
@@ -349,7 +476,7 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
                 "command": std::env::args().collect::<Vec<_>>().join(" "),
                 "tau_longest": r.step.tau_terminal,
                 "tau_w": r.step.tau_w, "crossover": r.step.crossover,
-                "eta0": r.step.eta0, "eta0_err": r.eta0_err,
+                "eta0": r.step.eta0, "eta0_err": r.step.eta0_err,
                 "eta0_per_chain": r.step.eta0, "eta0_per_entanglement": r.step.eta0 / z0,
                 "g0": r.g0, "g0_err": r.g0_err,
                 "step_strain": rel(&r.step),
@@ -364,18 +491,180 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
                 "summary.json",
                 &serde_json::to_string_pretty(&summary)?,
             )?;
+            let mut gs = vec![
+                Series::dots(
+                    "step strain",
+                    r.step.g.iter().map(|s| (s[0], s[1])).collect(),
+                ),
+                Series::line(
+                    "step strain, Maxwell fit",
+                    r.step
+                        .g
+                        .iter()
+                        .map(|s| (s[0], r.step.spectrum.g_t(s[0])))
+                        .collect(),
+                ),
+            ];
+            if let Some(gk) = &r.gk {
+                gs.push(Series::dots(
+                    "Green–Kubo",
+                    gk.g.iter().map(|s| (s[0], s[1])).collect(),
+                ));
+            }
+            chart(
+                &common.out.join("g_t.png"),
+                "G(t) per chain",
+                "t/τe",
+                "G/σe",
+                true,
+                true,
+                &gs,
+            )?;
+            let ws: Vec<f64> = (0..=60)
+                .map(|i| 10f64.powf(-5.0 + 6.0 * i as f64 / 60.0))
+                .collect();
+            let mut ms = vec![
+                Series::line(
+                    "G′ step",
+                    ws.iter()
+                        .map(|w| (*w, r.step.spectrum.dynamic(*w).0))
+                        .collect(),
+                ),
+                Series::line(
+                    "G″ step",
+                    ws.iter()
+                        .map(|w| (*w, r.step.spectrum.dynamic(*w).1))
+                        .collect(),
+                ),
+            ];
+            if let Some(gk) = &r.gk {
+                ms.push(Series::line(
+                    "G′ Green–Kubo",
+                    ws.iter().map(|w| (*w, gk.spectrum.dynamic(*w).0)).collect(),
+                ));
+                ms.push(Series::line(
+                    "G″ Green–Kubo",
+                    ws.iter().map(|w| (*w, gk.spectrum.dynamic(*w).1)).collect(),
+                ));
+            }
+            chart(
+                &common.out.join("moduli.png"),
+                "G′(ω), G″(ω) per chain",
+                "ω τe",
+                "G/σe",
+                true,
+                true,
+                &ms,
+            )?;
             println!(
                 "G(0+) = {:.4} ± {:.4}, η0 = {:.2} ± {:.2} per chain ({:.2} per entanglement), ⟨τ⟩w = {:.1}, 1/ω× = {:.1}, terminal {:.1} τe (paper τd ≈ 630) → {}",
                 r.g0,
                 r.g0_err,
                 r.step.eta0,
-                r.eta0_err,
+                r.step.eta0_err,
                 r.step.eta0 / z0,
                 r.step.tau_w,
                 r.step.crossover,
                 r.step.tau_terminal,
                 common.out.display()
             );
+        }
+        RheoCommand::Elongation {
+            common,
+            rates,
+            strain,
+            t_max,
+            lve,
+        } => {
+            let spectrum: Option<micro_pool::rheo::maxwell::Spectrum> = match &lve {
+                Some(p) => {
+                    let text = std::fs::read_to_string(p)
+                        .with_context(|| format!("reading {}", p.display()))?;
+                    let v: serde_json::Value = serde_json::from_str(&text)?;
+                    Some(
+                        serde_json::from_value(v["step_strain"]["modes"].clone())
+                            .context("LVE summary without step_strain.modes")?,
+                    )
+                }
+                None => None,
+            };
+            let cfg = elongation::ElongationConfig {
+                params: common.params()?,
+                ensembles: common.ensembles,
+                dt: common.dt,
+                t_equil: common.t_equil,
+                rates,
+                strain,
+                t_max,
+                sample_every: 5.0,
+                seed: common.seed,
+            };
+            std::fs::create_dir_all(&common.out)?;
+            let runs = elongation::run(&cfg, |s| eprintln!("{s}"));
+            let mut csv = String::from("rate,t,eta_e,eta_e_err,trouton_lve,z\n");
+            for r in &runs {
+                for s in &r.series {
+                    let tl = spectrum
+                        .as_ref()
+                        .map(|sp| elongation::trouton_lve(sp, s[0]))
+                        .unwrap_or(f64::NAN);
+                    let _ = writeln!(
+                        csv,
+                        "{:.4e},{},{:.5e},{:.3e},{:.5e},{:.5}",
+                        r.rate, s[0], s[1], s[2], tl, s[3]
+                    );
+                }
+            }
+            write(&common.out, "elongation.csv", &csv)?;
+            let summary = serde_json::json!({
+                "command": std::env::args().collect::<Vec<_>>().join(" "),
+                "runs": runs.iter().map(|r| {
+                    let last = r.series.last().copied().unwrap_or([f64::NAN; 4]);
+                    serde_json::json!({
+                        "rate": r.rate, "t_end": last[0], "eta_e_end": last[1], "eta_e_end_err": last[2],
+                        "trouton_lve_end": spectrum.as_ref().map(|sp| elongation::trouton_lve(sp, last[0])),
+                        "hooking": r.hooking, "hooking_raw": r.hooking_raw, "s_end": r.s_end,
+                    })
+                }).collect::<Vec<_>>(),
+                "statistics": format!("{} ensembles × {} chains, Δt = {}, to Hencky strain {} (at most {} τe); hooking and ⟨s_end⟩ over each run's second half",
+                    cfg.ensembles, cfg.params.chains, cfg.dt, strain, t_max),
+                "seconds": t0.elapsed().as_secs_f64(),
+            });
+            write(
+                &common.out,
+                "summary.json",
+                &serde_json::to_string_pretty(&summary)?,
+            )?;
+            let mut es = Vec::new();
+            for r in &runs {
+                es.push(Series::dots(
+                    &format!("η_E+ at ε̇ = {:.1e}", r.rate),
+                    r.series.iter().map(|s| (s[0], s[1])).collect(),
+                ));
+            }
+            if let (Some(sp), Some(r)) = (
+                &spectrum,
+                runs.iter()
+                    .max_by(|a, b| a.series.len().cmp(&b.series.len())),
+            ) {
+                es.push(Series::line(
+                    "3η0+(t) from LVE",
+                    r.series
+                        .iter()
+                        .map(|s| (s[0], elongation::trouton_lve(sp, s[0])))
+                        .collect(),
+                ));
+            }
+            chart(
+                &common.out.join("elongation.png"),
+                "uniaxial start-up: η_E+(t) per chain",
+                "t/τe",
+                "σe τe",
+                true,
+                true,
+                &es,
+            )?;
+            println!("wrote {}", common.out.display());
         }
     }
     Ok(())

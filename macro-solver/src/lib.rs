@@ -11,6 +11,7 @@ pub mod coupling;
 pub mod geometry;
 pub mod output;
 pub mod report;
+pub mod rheo_plot;
 pub mod run;
 pub mod solver;
 pub mod sph;

@@ -61,6 +61,14 @@ pub struct Relaxation {
     pub crossover: Real,
     /// Terminal time: exponential fit of G(t) for t > 2 τR (τe).
     pub tau_terminal: Real,
+    /// Jackknife error of η0.
+    pub eta0_err: Real,
+    /// Jackknife error of ⟨τ⟩w.
+    pub tau_w_err: Real,
+    /// Jackknife error of the crossover.
+    pub crossover_err: Real,
+    /// Jackknife error of the terminal time.
+    pub tau_terminal_err: Real,
 }
 
 /// What it measured.
@@ -74,30 +82,25 @@ pub struct LveResult {
     pub g0: Real,
     /// Standard error of G(0+).
     pub g0_err: Real,
-    /// Standard error of η0 from step strain (between ensembles, direct integral).
-    pub eta0_err: Real,
     /// Green–Kubo (if run).
     pub gk: Option<Relaxation>,
 }
 
-fn relaxation(g: Vec<[Real; 3]>, tau_r: Real) -> Relaxation {
+/// The fit of one G(t): (spectrum, η0, ⟨τ⟩w, crossover, terminal time).
+fn analyse(g: &[[Real; 3]], tau_r: Real) -> (Spectrum, [Real; 4]) {
     let samples: Vec<(Real, Real, Real)> = g
         .iter()
         .filter(|s| s[0] > 0.0)
-        .map(|s| {
-            (
-                s[0],
-                s[1],
-                1.0 / (s[2] * s[2] + 1e-6 * s[1].abs().max(1e-3).powi(2)),
-            )
-        })
+        .map(|s| (s[0], s[1], 1.0 / (s[2] * s[2] + 1e-6 * s[1].abs().max(1e-3).powi(2))))
         .collect();
     let tmax = g.last().map(|s| s[0]).unwrap_or(1.0);
     let spectrum = fit(&samples, &log_times(0.1, (4.0 * tmax).max(10.0), 3));
-    // Terminal fit: weighted regression of ln G on t over t > 2τR while G is > 3 errors.
+    // Terminal fit: weighted regression of ln G on t from 2τR until G first falls
+    // below 3 standard errors.
     let term: Vec<(Real, Real, Real)> = g
         .iter()
-        .filter(|s| s[0] > 2.0 * tau_r && s[1] > 3.0 * s[2] && s[1] > 0.0)
+        .filter(|s| s[0] > 2.0 * tau_r)
+        .take_while(|s| s[1] > 3.0 * s[2] && s[1] > 0.0)
         .map(|s| (s[0], s[1].ln(), (s[1] / s[2]).powi(2)))
         .collect();
     let tau_terminal = if term.len() >= 3 {
@@ -110,11 +113,43 @@ fn relaxation(g: Vec<[Real; 3]>, tau_r: Real) -> Relaxation {
     } else {
         Real::NAN
     };
+    let v = [spectrum.eta0(), spectrum.tau_w(), spectrum.crossover(), tau_terminal];
+    (spectrum, v)
+}
+
+/// G(t) from per-ensemble samples `per[e][j]` at `times[j]`: mean, standard error, fit,
+/// and jackknife errors (leave one ensemble out) of the fitted numbers.
+fn relaxation(times: &[Real], per: &[Vec<Real>], tau_r: Real) -> Relaxation {
+    let k = per.len();
+    let col = |j: usize| -> Vec<Real> { per.iter().map(|p| p[j]).collect() };
+    let g: Vec<[Real; 3]> = (0..times.len()).map(|j| [times[j], mean(&col(j)), sem(&col(j))]).collect();
+    let (spectrum, v) = analyse(&g, tau_r);
+    let mut err = [Real::NAN; 4];
+    if k >= 3 {
+        let jk: Vec<[Real; 4]> = (0..k)
+            .map(|e| {
+                let ge: Vec<[Real; 3]> = g
+                    .iter()
+                    .enumerate()
+                    .map(|(j, s)| [s[0], (s[1] * k as Real - per[e][j]) / (k - 1) as Real, s[2]])
+                    .collect();
+                analyse(&ge, tau_r).1
+            })
+            .collect();
+        for (q, e) in err.iter_mut().enumerate() {
+            let m = jk.iter().map(|x| x[q]).sum::<Real>() / k as Real;
+            *e = ((k - 1) as Real / k as Real * jk.iter().map(|x| (x[q] - m).powi(2)).sum::<Real>()).sqrt();
+        }
+    }
     Relaxation {
-        eta0: spectrum.eta0(),
-        tau_w: spectrum.tau_w(),
-        crossover: spectrum.crossover(),
-        tau_terminal,
+        eta0: v[0],
+        tau_w: v[1],
+        crossover: v[2],
+        tau_terminal: v[3],
+        eta0_err: err[0],
+        tau_w_err: err[1],
+        crossover_err: err[2],
+        tau_terminal_err: err[3],
         spectrum,
         g,
     }
@@ -152,45 +187,32 @@ pub fn run(cfg: &LveConfig, mut log: impl FnMut(&str)) -> LveResult {
     down.step(&(-kp));
     let n = steps_for(cfg.t_step, cfg.dt);
     let marks = sample_steps(n);
-    let mut g = Vec::with_capacity(marks.len());
-    let mut per_ens_int = vec![0.0; k];
-    let mut prev: Option<(Real, Vec<Real>)> = None;
-    let mut done = 1u64;
-    let mut record = |t: Real,
-                      up: &Bulk,
-                      down: &Bulk,
-                      g: &mut Vec<[Real; 3]>,
-                      prev: &mut Option<(Real, Vec<Real>)>| {
-        let ge: Vec<Real> = (0..k)
-            .map(|e| (up.sigma[e][(0, 1)] - down.sigma[e][(0, 1)]) / (2.0 * cfg.strain))
-            .collect();
-        if let Some((tp, gp)) = prev.as_ref() {
-            for e in 0..k {
-                per_ens_int[e] += 0.5 * (t - tp) * (ge[e] + gp[e]);
-            }
+    let mut times = Vec::with_capacity(marks.len());
+    let mut per: Vec<Vec<Real>> = vec![Vec::with_capacity(marks.len()); k];
+    let mut record = |t: Real, up: &Bulk, down: &Bulk| {
+        times.push(t);
+        for (e, p) in per.iter_mut().enumerate() {
+            p.push((up.sigma[e][(0, 1)] - down.sigma[e][(0, 1)]) / (2.0 * cfg.strain));
         }
-        g.push([t, mean(&ge), sem(&ge)]);
-        *prev = Some((t, ge));
     };
-    record(cfg.dt, &up, &down, &mut g, &mut prev);
+    record(cfg.dt, &up, &down);
     let zero = Mat3::zeros();
+    let mut done = 1u64;
     for &m in marks.iter().skip(1) {
         while done < m {
             up.step(&zero);
             down.step(&zero);
             done += 1;
         }
-        record(m as Real * cfg.dt, &up, &down, &mut g, &mut prev);
+        record(m as Real * cfg.dt, &up, &down);
     }
-    let g0s = g[0];
+    let g0: Vec<Real> = per.iter().map(|p| p[0]).collect();
+    let (g0m, g0e) = (mean(&g0), sem(&g0));
+    log(&format!("step strain γ = {}: G(0+) = {g0m:.4} ± {g0e:.4}", cfg.strain));
+    let step = relaxation(&times, &per, tau_r);
     log(&format!(
-        "step strain γ = {}: G(0+) = {:.4} ± {:.4}",
-        cfg.strain, g0s[1], g0s[2]
-    ));
-    let step = relaxation(g, tau_r);
-    log(&format!(
-        "step strain: η0 = {:.2}, ⟨τ⟩w = {:.1}, 1/ω× = {:.1}, terminal {:.1}",
-        step.eta0, step.tau_w, step.crossover, step.tau_terminal
+        "step strain: η0 = {:.2} ± {:.2}, ⟨τ⟩w = {:.1} ± {:.1}, 1/ω× = {:.1} ± {:.1}, terminal {:.1} ± {:.1}",
+        step.eta0, step.eta0_err, step.tau_w, step.tau_w_err, step.crossover, step.crossover_err, step.tau_terminal, step.tau_terminal_err
     ));
     let gk = (cfg.t_gk > 0.0).then(|| {
         let every = steps_for(cfg.gk_every, cfg.dt);
@@ -215,29 +237,30 @@ pub fn run(cfg: &LveConfig, mut log: impl FnMut(&str)) -> LveResult {
         }
         let res: Vec<Vec<(Real, Real)>> = cors.iter().map(|c| c.result()).collect();
         let tmax = cfg.t_gk / 10.0;
-        let g: Vec<[Real; 3]> = (0..res[0].len())
-            .filter(|&j| res[0][j].0 * every as Real * cfg.dt <= tmax)
-            .map(|j| {
-                let v: Vec<Real> = res.iter().map(|r| 3.0 * np * r[j].1).collect();
-                [res[0][j].0 * every as Real * cfg.dt, mean(&v), sem(&v)]
-            })
-            .collect();
-        let r = relaxation(g, tau_r);
+        let keep: Vec<usize> =
+            (0..res[0].len()).filter(|&j| res[0][j].0 * every as Real * cfg.dt <= tmax).collect();
+        let times: Vec<Real> = keep.iter().map(|&j| res[0][j].0 * every as Real * cfg.dt).collect();
+        let per: Vec<Vec<Real>> =
+            res.iter().map(|r| keep.iter().map(|&j| 3.0 * np * r[j].1).collect()).collect();
+        let r = relaxation(&times, &per, tau_r);
         log(&format!(
-            "Green–Kubo: G(0) = {:.4}, η0 = {:.2}, ⟨τ⟩w = {:.1}, 1/ω× = {:.1}, terminal {:.1}",
+            "Green–Kubo: G(0) = {:.4}, η0 = {:.2} ± {:.2}, ⟨τ⟩w = {:.1} ± {:.1}, 1/ω× = {:.1} ± {:.1}, terminal {:.1} ± {:.1}",
             r.g.first().map(|s| s[1]).unwrap_or(Real::NAN),
             r.eta0,
+            r.eta0_err,
             r.tau_w,
+            r.tau_w_err,
             r.crossover,
-            r.tau_terminal
+            r.crossover_err,
+            r.tau_terminal,
+            r.tau_terminal_err
         ));
         r
     });
     LveResult {
         config: cfg.clone(),
-        g0: g0s[1],
-        g0_err: g0s[2],
-        eta0_err: sem(&per_ens_int),
+        g0: g0m,
+        g0_err: g0e,
         step,
         gk,
     }

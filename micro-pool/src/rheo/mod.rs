@@ -3,6 +3,7 @@
 
 pub mod bulk;
 pub mod correlator;
+pub mod elongation;
 pub mod equilibrium;
 pub mod lve;
 pub mod maxwell;

@@ -897,6 +897,12 @@ impl Ensemble {
         self.raw_stress() - Mat3::identity() * k.sigma_eq
     }
 
+    /// Clears the event counters and the pending hookings (a fresh start of the clock).
+    pub fn reset_counters(&mut self) {
+        self.counters = Counters::default();
+        self.pending.clear();
+    }
+
     /// Deforms every strand affinely by `g` at once (a step strain, or a model-neutral
     /// import), with no other dynamics.
     pub fn deform(&mut self, g: &Mat3) {

@@ -63,6 +63,7 @@
 //!   equilibrium) affinely by F = A^{1/2}, so that its W becomes A W_eq.
 
 pub mod doi_takimoto;
+pub mod equilibration;
 
 use crate::math::{Mat3, Real, deformation_step};
 use crate::model::{
@@ -101,6 +102,10 @@ pub struct SlipLinkParams {
     /// Longest relaxation time τd (τe); default: the measured cache value.
     #[serde(default)]
     pub tau_d: Option<Real>,
+    /// Equilibrate when the model is built (`[model.equilibration]`, see
+    /// [`equilibration`]); without it the model starts from the initial state.
+    #[serde(default)]
+    pub equilibration: Option<equilibration::Equilibration>,
 }
 
 fn default_a_create() -> Real {
@@ -154,6 +159,7 @@ impl SlipLinkParams {
             sigma_eq: None,
             eta0: None,
             tau_d: None,
+            equilibration: None,
         }
     }
 
@@ -181,6 +187,9 @@ impl SlipLinkParams {
             });
         }
         super::positive("hook-survival", self.hook_survival)?;
+        if let Some(e) = &self.equilibration {
+            e.validate()?;
+        }
         for (key, v) in [("eta0", self.eta0), ("tau-d", self.tau_d)] {
             if let Some(v) = v {
                 super::positive(key, v)?;
@@ -329,6 +338,9 @@ impl SlipLink {
     }
 
     fn initial(params: &SlipLinkParams, first: usize, count: usize, seed: u64) -> Vec<Ensemble> {
+        if let Some(eq) = &params.equilibration {
+            return equilibration::equilibrated(params, eq, first, count, seed);
+        }
         let z0s = params.z0.round().max(1.0) as usize;
         (0..count)
             .into_par_iter()

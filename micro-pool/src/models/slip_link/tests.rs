@@ -374,3 +374,61 @@ fn literal_rules_fast() {
     let r = equilibrium(1.0, 2, 200, 600.0, 600.0, 0.05);
     assert_equilibrium(&r, 10.4, 0.3, 3.1, 0.3);
 }
+
+fn cheap_params(
+    chains: usize,
+    time: Real,
+    separation: Real,
+    per_template: usize,
+) -> SlipLinkParams {
+    let mut p = SlipLinkParams::new(7.0, chains);
+    p.equilibration = Some(equilibration::Equilibration {
+        time,
+        separation,
+        per_template,
+        dt: 0.05,
+    });
+    p
+}
+
+#[test]
+fn cheap_equilibration_does_not_depend_on_the_split() {
+    let p = cheap_params(40, 30.0, 5.0, 4);
+    let whole = SlipLink::new(p.clone(), 0, 7, 5);
+    let a = SlipLink::new(p.clone(), 0, 3, 5);
+    let b = SlipLink::new(p, 3, 4, 5);
+    let joined: Vec<_> = a.ensembles().iter().chain(b.ensembles()).cloned().collect();
+    assert_eq!(whole.ensembles(), &joined[..]);
+    check_all(&whole);
+}
+
+#[test]
+fn cheap_equilibration_gives_the_equilibrium_statistics() {
+    // 2 templates × 6 snapshots of 200 chains, 600 τe equilibration, 100 τe apart; then
+    // the same statistics as individually equilibrated ensembles (SPEC §3.1 numbers at
+    // a-create 4/3: ⟨Z⟩ = 7.9, sd 2.5; the project's ±0.3) and isotropy within 2 %.
+    let p = cheap_params(200, 600.0, 100.0, 6);
+    let m = SlipLink::new(p, 0, 12, 9);
+    check_all(&m);
+    let (mut z, mut z2, mut n) = (0.0, 0.0, 0.0);
+    let mut s = Mat3::zeros();
+    for e in m.ensembles() {
+        for c in 0..e.chains() {
+            let l = e.links(c) as Real;
+            z += l;
+            z2 += l * l;
+            n += 1.0;
+        }
+        s += e.raw_stress();
+    }
+    let (zm, sd) = (z / n, (z2 / n - (z / n).powi(2)).sqrt());
+    println!("cheap equilibration: ⟨Z⟩ = {zm:.3}, sd {sd:.3}, stress {s}");
+    assert!(
+        (zm - 8.0).abs() < 0.3 && (sd - 2.4).abs() < 0.3,
+        "⟨Z⟩ {zm}, sd {sd}"
+    );
+    let tr = s.trace();
+    for i in 0..3 {
+        assert!((s[(i, i)] / tr - 1.0 / 3.0).abs() < 0.02, "S = {}", s / tr);
+    }
+}
