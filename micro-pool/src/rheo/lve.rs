@@ -91,7 +91,13 @@ fn analyse(g: &[[Real; 3]], tau_r: Real) -> (Spectrum, [Real; 4]) {
     let samples: Vec<(Real, Real, Real)> = g
         .iter()
         .filter(|s| s[0] > 0.0)
-        .map(|s| (s[0], s[1], 1.0 / (s[2] * s[2] + 1e-6 * s[1].abs().max(1e-3).powi(2))))
+        .map(|s| {
+            (
+                s[0],
+                s[1],
+                1.0 / (s[2] * s[2] + 1e-6 * s[1].abs().max(1e-3).powi(2)),
+            )
+        })
         .collect();
     let tmax = g.last().map(|s| s[0]).unwrap_or(1.0);
     let spectrum = fit(&samples, &log_times(0.1, (4.0 * tmax).max(10.0), 3));
@@ -113,7 +119,12 @@ fn analyse(g: &[[Real; 3]], tau_r: Real) -> (Spectrum, [Real; 4]) {
     } else {
         Real::NAN
     };
-    let v = [spectrum.eta0(), spectrum.tau_w(), spectrum.crossover(), tau_terminal];
+    let v = [
+        spectrum.eta0(),
+        spectrum.tau_w(),
+        spectrum.crossover(),
+        tau_terminal,
+    ];
     (spectrum, v)
 }
 
@@ -122,7 +133,9 @@ fn analyse(g: &[[Real; 3]], tau_r: Real) -> (Spectrum, [Real; 4]) {
 fn relaxation(times: &[Real], per: &[Vec<Real>], tau_r: Real) -> Relaxation {
     let k = per.len();
     let col = |j: usize| -> Vec<Real> { per.iter().map(|p| p[j]).collect() };
-    let g: Vec<[Real; 3]> = (0..times.len()).map(|j| [times[j], mean(&col(j)), sem(&col(j))]).collect();
+    let g: Vec<[Real; 3]> = (0..times.len())
+        .map(|j| [times[j], mean(&col(j)), sem(&col(j))])
+        .collect();
     let (spectrum, v) = analyse(&g, tau_r);
     let mut err = [Real::NAN; 4];
     if k >= 3 {
@@ -138,7 +151,9 @@ fn relaxation(times: &[Real], per: &[Vec<Real>], tau_r: Real) -> Relaxation {
             .collect();
         for (q, e) in err.iter_mut().enumerate() {
             let m = jk.iter().map(|x| x[q]).sum::<Real>() / k as Real;
-            *e = ((k - 1) as Real / k as Real * jk.iter().map(|x| (x[q] - m).powi(2)).sum::<Real>()).sqrt();
+            *e = ((k - 1) as Real / k as Real
+                * jk.iter().map(|x| (x[q] - m).powi(2)).sum::<Real>())
+            .sqrt();
         }
     }
     Relaxation {
@@ -208,11 +223,21 @@ pub fn run(cfg: &LveConfig, mut log: impl FnMut(&str)) -> LveResult {
     }
     let g0: Vec<Real> = per.iter().map(|p| p[0]).collect();
     let (g0m, g0e) = (mean(&g0), sem(&g0));
-    log(&format!("step strain γ = {}: G(0+) = {g0m:.4} ± {g0e:.4}", cfg.strain));
+    log(&format!(
+        "step strain γ = {}: G(0+) = {g0m:.4} ± {g0e:.4}",
+        cfg.strain
+    ));
     let step = relaxation(&times, &per, tau_r);
     log(&format!(
         "step strain: η0 = {:.2} ± {:.2}, ⟨τ⟩w = {:.1} ± {:.1}, 1/ω× = {:.1} ± {:.1}, terminal {:.1} ± {:.1}",
-        step.eta0, step.eta0_err, step.tau_w, step.tau_w_err, step.crossover, step.crossover_err, step.tau_terminal, step.tau_terminal_err
+        step.eta0,
+        step.eta0_err,
+        step.tau_w,
+        step.tau_w_err,
+        step.crossover,
+        step.crossover_err,
+        step.tau_terminal,
+        step.tau_terminal_err
     ));
     let gk = (cfg.t_gk > 0.0).then(|| {
         let every = steps_for(cfg.gk_every, cfg.dt);
