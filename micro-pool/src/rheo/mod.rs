@@ -7,5 +7,6 @@ pub mod elongation;
 pub mod equilibrium;
 pub mod lve;
 pub mod maxwell;
+pub mod rp_fit;
 pub mod shear;
 pub mod stats;

@@ -432,3 +432,63 @@ fn cheap_equilibration_gives_the_equilibrium_statistics() {
         assert!((s[(i, i)] / tr - 1.0 / 3.0).abs() < 0.02, "S = {}", s / tr);
     }
 }
+
+#[test]
+fn cache_holds_the_paper_parameter_set() {
+    let p = SlipLinkParams::new(7.0, 1000);
+    let e = p.cached().expect("cache entry for z0 = 7, a-create = 4/3");
+    assert!(e.eta0.is_some() && e.tau_d.is_some() && e.sigma_eq.is_some());
+    assert_eq!(p.eta0(), e.eta0.unwrap()[0]);
+    assert_eq!(p.relaxation_times().tau_d, e.tau_d.unwrap()[0]);
+    assert_eq!(p.sigma_eq(), e.sigma_eq.unwrap()[0]);
+}
+
+#[test]
+fn cached_sigma_eq_matches_a_fresh_measurement() {
+    // 2 × 200 chains, 600 + 600 τe at Δt = 0.05 (between-ensemble error ≈ 0.005):
+    // within 4 combined standard errors of the cache.
+    let p = SlipLinkParams::new(7.0, 200);
+    let [c, ce] = p.cached().unwrap().sigma_eq.unwrap();
+    let r = equilibrium(4.0 / 3.0, 4, 200, 600.0, 600.0, 0.05);
+    let err = (ce * ce + r.sigma_eq_err * r.sigma_eq_err).sqrt();
+    assert!(
+        (r.sigma_eq - c).abs() < 4.0 * err.max(0.003),
+        "σ_eq {} ± {} vs cache {c} ± {ce}",
+        r.sigma_eq,
+        r.sigma_eq_err
+    );
+}
+
+#[test]
+fn cached_eta0_matches_a_fresh_step_strain() {
+    // Step strain ±0.3 with shared noise, 8 × 150 chains, 600 τe equilibration, 2000 τe
+    // at Δt = 0.05: jackknife error ≈ 15 % of η0. Within 3 combined errors of the cache.
+    use crate::rheo::lve::{LveConfig, run};
+    let p = SlipLinkParams::new(7.0, 150);
+    let [c, ce] = p.cached().unwrap().eta0.unwrap();
+    let r = run(
+        &LveConfig {
+            params: p,
+            ensembles: 8,
+            dt: 0.05,
+            t_equil: 600.0,
+            strain: 0.3,
+            t_step: 2000.0,
+            t_gk: 0.0,
+            gk_every: 1.0,
+            seed: 99,
+        },
+        |_| {},
+    );
+    let err = (ce * ce + r.step.eta0_err * r.step.eta0_err).sqrt();
+    println!(
+        "fresh η0 = {} ± {}, cache {c} ± {ce}",
+        r.step.eta0, r.step.eta0_err
+    );
+    assert!(
+        (r.step.eta0 - c).abs() < 3.0 * err,
+        "η0 {} ± {} vs cache {c} ± {ce}",
+        r.step.eta0,
+        r.step.eta0_err
+    );
+}
