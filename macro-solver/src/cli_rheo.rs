@@ -134,6 +134,22 @@ pub enum RheoCommand {
         #[arg(long)]
         lve: Option<PathBuf>,
     },
+    /// Rolie-Poly fitted to the slip-link melt: modes from `mss rheo lve`, β from
+    /// `mss rheo shear`; writes rp_fit.json and a chart of RP against SL.
+    RpFit {
+        /// `summary.json` of `mss rheo lve`.
+        #[arg(long)]
+        lve: PathBuf,
+        /// Output directory of `mss rheo shear` (summary.json, startup.csv).
+        #[arg(long)]
+        shear: PathBuf,
+        /// Z0 (τR = Z0² τe).
+        #[arg(long, default_value_t = 7.0)]
+        z0: f64,
+        /// Output directory.
+        #[arg(long, default_value = "out/rheo-rp")]
+        out: PathBuf,
+    },
 }
 
 /// Arguments of `mss rheo`.
@@ -332,13 +348,17 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
                 );
             }
             write(&common.out, "steady_shear.csv", &csv)?;
-            let mut tr = String::from("rate,t,sxy,n1,z\n");
+            // Every rate starts from the same state with the same random numbers as the
+            // rate-0 run: σxy − σxy(rest) removes the shared equilibrium fluctuation.
+            let mut tr = String::from("rate,t,sxy_minus_rest,sxy,n1,z\n");
+            let rest = &pts[0].series;
             for p in &pts {
-                for s in &p.series {
+                for (i, s) in p.series.iter().enumerate() {
+                    let d = rest.get(i).map(|r| s[1] - r[1]).unwrap_or(f64::NAN);
                     let _ = writeln!(
                         tr,
-                        "{:.4e},{},{:.5e},{:.5e},{:.5}",
-                        p.rate, s[0], s[1], s[2], s[3]
+                        "{:.4e},{},{:.5e},{:.5e},{:.5e},{:.5}",
+                        p.rate, s[0], d, s[1], s[2], s[3]
                     );
                 }
             }
@@ -666,6 +686,126 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
             )?;
             println!("wrote {}", common.out.display());
         }
+        RheoCommand::RpFit {
+            lve,
+            shear,
+            z0,
+            out,
+        } => rp_fit(&lve, &shear, z0, &out)?,
     }
+    Ok(())
+}
+
+fn read_json(p: &Path) -> anyhow::Result<serde_json::Value> {
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    Ok(serde_json::from_str(&text)?)
+}
+
+fn rp_fit(lve: &Path, shear_dir: &Path, z0: f64, out: &Path) -> anyhow::Result<()> {
+    use micro_pool::rheo::rp_fit;
+    let spectrum: micro_pool::rheo::maxwell::Spectrum =
+        serde_json::from_value(read_json(lve)?["step_strain"]["modes"].clone())
+            .context("LVE summary without step_strain.modes")?;
+    let sh = read_json(&shear_dir.join("summary.json"))?;
+    let pts: Vec<(f64, f64)> = sh["points"]
+        .as_array()
+        .context("shear summary without points")?
+        .iter()
+        .filter_map(|p| Some((p["rate"].as_f64()?, p["eta"].as_f64()?)))
+        .filter(|(r, e)| *r > 0.0 && *e > 0.0)
+        .collect();
+    let tau_r = z0 * z0;
+    let t_end = 3000.0;
+    let (beta, rms) = rp_fit::fit_beta(&spectrum, tau_r, &pts, t_end);
+    let p = rp_fit::params(&spectrum, tau_r, beta);
+    std::fs::create_dir_all(out)?;
+    let rp_eta: Vec<(f64, f64)> = pts
+        .iter()
+        .map(|(r, _)| (*r, rp_fit::steady_eta(&p, *r, t_end)))
+        .collect();
+    let mut series = vec![
+        Series::dots("slip-link η", pts.clone()),
+        Series::line(&format!("Rolie-Poly η (β = {beta:.1})"), rp_eta.clone()),
+    ];
+    chart(
+        &out.join("rp_steady_shear.png"),
+        "Rolie-Poly fitted to the slip-link melt: steady shear",
+        "γ̇ τe",
+        "η (σe τe per chain)",
+        true,
+        true,
+        &series,
+    )?;
+    // Start-up: slip-link σxy(t) from startup.csv against RP.
+    series.clear();
+    let text = std::fs::read_to_string(shear_dir.join("startup.csv")).unwrap_or_default();
+    let col = text
+        .lines()
+        .next()
+        .unwrap_or("")
+        .split(',')
+        .position(|h| h == "sxy")
+        .unwrap_or(2);
+    let rows: Vec<Vec<f64>> = text
+        .lines()
+        .skip(1)
+        .map(|l| {
+            l.split(',')
+                .map(|x| x.parse().unwrap_or(f64::NAN))
+                .collect()
+        })
+        .filter(|v: &Vec<f64>| v.len() > col)
+        .collect();
+    let of_rate = |rate: f64| -> Vec<(f64, f64)> {
+        rows.iter()
+            .filter(|v| (v[0] - rate).abs() <= 1e-9 * rate)
+            .map(|v| (v[1], v[col]))
+            .collect()
+    };
+    // Every rate starts from the rest run's state with its random numbers: subtract it.
+    let rest = of_rate(0.0);
+    for rate in [1e-3, 1e-2, 1e-1] {
+        let sl: Vec<(f64, f64)> = of_rate(rate)
+            .into_iter()
+            .zip(&rest)
+            .map(|(a, r)| (a.0, a.1 - r.1))
+            .collect();
+        if sl.is_empty() {
+            continue;
+        }
+        let t_end = sl.last().map(|x| x.0).unwrap_or(1000.0);
+        series.push(Series::dots(
+            &format!("SL γ̇ = {rate:.0e} (σxy − σxy at rest)"),
+            sl,
+        ));
+        series.push(Series::line(
+            &format!("RP γ̇ = {rate:.0e}"),
+            rp_fit::startup(&p, rate, t_end, 5.0),
+        ));
+    }
+    chart(
+        &out.join("rp_startup.png"),
+        "start-up of shear: σxy(t), slip-link against Rolie-Poly",
+        "t/τe",
+        "σxy (σe per chain)",
+        true,
+        true,
+        &series,
+    )?;
+    let summary = serde_json::json!({
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "model": { "name": "rolie-poly", "beta": p.beta, "delta": p.delta, "modes": p.modes },
+        "beta": beta, "rms_log_eta_error": rms, "tau_r": tau_r,
+        "eta0_rp": p.eta0(), "tau_d_longest_mode": p.relaxation_times(true).tau_d,
+        "fit": "modes g_k, tau_d,k = the slip-link step-strain Maxwell spectrum (tau >= 1); tau_R,k = min(Z0^2, tau_d,k/2); beta by least squares in log eta over the slip-link steady-shear points, grid 0..1 step 0.1; delta = -1/2",
+        "steady": pts.iter().zip(&rp_eta).map(|(a, b)| serde_json::json!({"rate": a.0, "eta_sl": a.1, "eta_rp": b.1})).collect::<Vec<_>>(),
+    });
+    write(out, "rp_fit.json", &serde_json::to_string_pretty(&summary)?)?;
+    println!(
+        "Rolie-Poly fit: β = {beta:.1} (rms log-η error {rms:.3}), {} modes, η0 = {:.1} → {}",
+        p.modes.len(),
+        p.eta0(),
+        out.display()
+    );
     Ok(())
 }

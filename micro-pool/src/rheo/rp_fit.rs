@@ -1,7 +1,7 @@
 //! Rolie-Poly fitted to the slip-link melt (issue 4, item 5): the multi-mode moduli and
 //! orientation times are the slip-link's own step-strain spectrum, the stretch time
-//! τR = Z0² τe (faster modes get τR,k = τk/2, below their τd,k), and the CCR coefficient β
-//! is the value in 0, 0.05, …, 1 that best fits the slip-link steady-shear viscosity
+//! τR = Z0² τe (faster modes get τR,k = τk/2, below their τd,k; modes faster than 1 τe are dropped), and the CCR coefficient β
+//! is the value in 0, 0.1, …, 1 that best fits the slip-link steady-shear viscosity
 //! (least squares in log η). δ = −1/2 (Likhtman & Graham 2003).
 
 use super::maxwell::Spectrum;
@@ -17,7 +17,9 @@ pub fn params(spectrum: &Spectrum, tau_r: Real, beta: Real) -> RoliePolyParams {
         .g
         .iter()
         .zip(&spectrum.tau)
-        .filter(|(g, _)| **g > 0.0)
+        // Modes faster than 1 τe carry a few per cent of G(0+) and nothing of η; they
+        // would only force a tiny time step.
+        .filter(|(g, t)| **g > 0.0 && **t >= 1.0)
         .map(|(g, t)| RpMode {
             g: *g,
             tau_d: *t,
@@ -76,8 +78,8 @@ pub fn fit_beta(
     t_end: Real,
 ) -> (Real, Real) {
     let mut best = (0.0, Real::INFINITY);
-    for i in 0..=20 {
-        let beta = i as Real * 0.05;
+    for i in 0..=10 {
+        let beta = i as Real * 0.1;
         let p = params(spectrum, tau_r, beta);
         let err: Real = shear
             .iter()
