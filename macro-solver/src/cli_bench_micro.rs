@@ -72,6 +72,10 @@ pub fn run(a: &MicroArgs) -> anyhow::Result<()> {
         r.threads, r.ns_parallel, r.speedup
     );
     println!(
+        "CPU ns per chain-step (time on a core, not waiting for one): 1 thread {:.2}, {} threads {:.2} summed",
+        r.cpu_single, r.threads, r.cpu_parallel
+    );
+    println!(
         "bytes per chain:                    {:.1}",
         r.bytes_per_chain
     );

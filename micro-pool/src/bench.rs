@@ -49,10 +49,38 @@ pub struct MicroBenchResult {
     pub ns_parallel_all: Vec<Real>,
     /// ns_single / ns_parallel.
     pub speedup: Real,
+    /// Median CPU ns per chain-step on one thread (excludes waiting for a core).
+    pub cpu_single: Real,
+    /// Median CPU ns per chain-step summed over all threads of the parallel timing.
+    pub cpu_parallel: Real,
     /// Heap bytes of the state per chain.
     pub bytes_per_chain: Real,
     /// Mean slip-links per chain of the working set at the end.
     pub z_mean: Real,
+}
+
+/// CPU time of this process so far (ns, all threads, from /proc/self/task/*/schedstat;
+/// NaN where that is not available). Unlike wall time it does not count the time the
+/// threads wait for a core on a shared machine.
+pub fn cpu_ns() -> Real {
+    let Ok(dir) = std::fs::read_dir("/proc/self/task") else {
+        return Real::NAN;
+    };
+    let mut total = 0.0;
+    for t in dir.flatten() {
+        let Ok(s) = std::fs::read_to_string(t.path().join("schedstat")) else {
+            return Real::NAN;
+        };
+        match s
+            .split_whitespace()
+            .next()
+            .and_then(|x| x.parse::<Real>().ok())
+        {
+            Some(v) => total += v,
+            None => return Real::NAN,
+        }
+    }
+    total
 }
 
 fn median(v: &[Real]) -> Real {
@@ -104,8 +132,9 @@ pub fn micro(b: &MicroBench, mut log: impl FnMut(&str)) -> MicroBenchResult {
     let mut sigma = vec![Mat3::zeros(); b.particles];
     let chain_steps = (b.steps * b.particles * b.params.chains) as Real;
     let mut step = 0u64;
-    let mut time_it = |model: &mut SlipLink, pool: &rayon::ThreadPool| -> Real {
+    let mut time_it = |model: &mut SlipLink, pool: &rayon::ThreadPool| -> (Real, Real) {
         pool.install(|| {
+            let c0 = cpu_ns();
             let t0 = Instant::now();
             for _ in 0..b.steps {
                 let ctx = StepCtx {
@@ -117,7 +146,10 @@ pub fn micro(b: &MicroBench, mut log: impl FnMut(&str)) -> MicroBenchResult {
                 model.advance(&ctx, &kappa, &mut sigma).expect("bench step");
                 step += 1;
             }
-            t0.elapsed().as_secs_f64() * 1e9 / chain_steps
+            (
+                t0.elapsed().as_secs_f64() * 1e9 / chain_steps,
+                (cpu_ns() - c0) / chain_steps,
+            )
         })
     };
     let single = rayon::ThreadPoolBuilder::new()
@@ -131,15 +163,21 @@ pub fn micro(b: &MicroBench, mut log: impl FnMut(&str)) -> MicroBenchResult {
     let threads = par.current_num_threads();
     // Warm-up (first touch of the pages, the flow's first rebase).
     time_it(&mut model, &par);
-    let (mut s1, mut sp) = (Vec::new(), Vec::new());
+    let (mut s1, mut sp, mut c1, mut cp) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for r in 0..b.repeats {
-        s1.push(time_it(&mut model, &single));
-        sp.push(time_it(&mut model, &par));
+        let (w, c) = time_it(&mut model, &single);
+        s1.push(w);
+        c1.push(c);
+        let (w, c) = time_it(&mut model, &par);
+        sp.push(w);
+        cp.push(c);
         log(&format!(
-            "repeat {}: {:.2} ns/chain-step on 1 thread, {:.2} on {threads}",
+            "repeat {}: {:.2} ns/chain-step on 1 thread (CPU {:.2}), {:.2} wall on {threads} (CPU {:.2})",
             r + 1,
             s1[r],
-            sp[r]
+            c1[r],
+            sp[r],
+            cp[r]
         ));
     }
     let z_mean = model
@@ -157,6 +195,8 @@ pub fn micro(b: &MicroBench, mut log: impl FnMut(&str)) -> MicroBenchResult {
         ns_parallel,
         ns_parallel_all: sp,
         speedup: ns_single / ns_parallel,
+        cpu_single: median(&c1),
+        cpu_parallel: median(&cp),
         bytes_per_chain: model.bytes_per_chain(),
         z_mean,
     }

@@ -8,10 +8,13 @@
 //!
 //! - per chain: the number of slip-links `nl`, the free-end lengths `sh`, `st` (f64) and
 //!   the cached primitive-path length of its strands `lsum` = Σ|r_k| (f64);
-//! - strand vectors in f32, chain-major blocks of `cap` slots, structure of arrays inside
-//!   a block (x[cap], y[cap], z[cap]) so the strand pass runs over lanes; unused slots are
+//! - strand vectors in f32, `inl` inline slots per chain, chain after chain without gaps,
+//!   in blocks of 4 stored as x[4] y[4] z[4] so the strand pass runs over SSE lanes and
+//!   streams through memory; a chain that needs more slots (≈ 3 % at Z0 = 7) takes an
+//!   overflow block of `xcap` slots from a per-particle pool (returned when it shrinks
+//!   back, with a hysteresis of 4); unused slots are
 //!   kept at zero;
-//! - per slip-link a `u16` pair tag (`cap` slots per chain); `pair[tag]` holds the two
+//! - per slip-link a `u16` pair tag (same inline/overflow slots); `pair[tag]` holds the two
 //!   chains of that entanglement, `gen[tag]` a generation counter bumped when the pair
 //!   dies (for the survival-filtered hooking rate), `free` the unused tags.
 //!
@@ -161,7 +164,9 @@ pub struct Consts {
 struct Pending {
     tag: u16,
     gen_: u16,
-    born: Real,
+    /// Birth time in f32 (8-byte entries; ~1e-3 τe resolution at t = 1e4 τe, far below
+    /// the survival time).
+    born: f32,
 }
 
 /// Event counters of one particle (cumulative since the ensemble was made or imported).
@@ -185,13 +190,21 @@ pub struct Counters {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Ensemble {
     np: usize,
-    cap: usize,
+    /// Inline slots per chain (strands and tags); a chain needing more gets one overflow
+    /// block of `xcap` slots from the pool.
+    inl: usize,
+    xcap: usize,
     nl: Vec<u8>,
     sh: Vec<Real>,
     st: Vec<Real>,
     lsum: Vec<Real>,
     r: Vec<f32>,
     tag: Vec<u16>,
+    /// Overflow block of each chain, + 1 (0: none).
+    ext: Vec<u32>,
+    xr: Vec<f32>,
+    xtag: Vec<u16>,
+    xfree: Vec<u32>,
     pair: Vec<[u16; 2]>,
     gen_: Vec<u16>,
     free: Vec<u16>,
@@ -265,16 +278,23 @@ impl Ensemble {
     pub fn initial(np: usize, z0s: usize, rng: &mut Stream) -> Self {
         assert!(np >= 2, "a slip-link ensemble needs at least 2 chains");
         let nl0 = z0s + 1;
-        let cap = (nl0 + 2 * LANES).div_ceil(LANES) * LANES;
+        // Inline room for Z0 + 1 links and 4 more (≈ 97 % of chains at Z0 = 7, a-create
+        // 4/3); the rest use overflow blocks.
+        let cap = (nl0 + LANES).div_ceil(LANES) * LANES;
         let mut e = Ensemble {
             np,
-            cap,
+            inl: cap,
+            xcap: 2 * cap,
             nl: vec![0; np],
             sh: vec![0.0; np],
             st: vec![0.0; np],
             lsum: vec![0.0; np],
             r: vec![0.0; np * cap * 3],
             tag: vec![0; np * cap],
+            ext: vec![0; np],
+            xr: Vec::new(),
+            xtag: Vec::new(),
+            xfree: Vec::new(),
             pair: Vec::new(),
             gen_: Vec::new(),
             free: Vec::new(),
@@ -334,8 +354,8 @@ impl Ensemble {
         }
         for p in 0..npairs {
             let (a, b) = (slots[2 * p], slots[2 * p + 1]);
-            e.tag[a.0 as usize * cap + a.1 as usize] = p as u16;
-            e.tag[b.0 as usize * cap + b.1 as usize] = p as u16;
+            e.set_tag(a.0 as usize, a.1 as usize, p as u16);
+            e.set_tag(b.0 as usize, b.1 as usize, p as u16);
             e.pair.push([a.0 as u16, b.0 as u16]);
             e.gen_.push(0);
         }
@@ -348,9 +368,14 @@ impl Ensemble {
         self.np
     }
 
-    /// Slot capacity per chain.
-    pub fn capacity(&self) -> usize {
-        self.cap
+    /// Slot capacity of chain c (inline plus its overflow block).
+    pub fn capacity(&self, c: usize) -> usize {
+        self.inl + if self.ext[c] > 0 { self.xcap } else { 0 }
+    }
+
+    /// Inline slots per chain.
+    pub fn inline_slots(&self) -> usize {
+        self.inl
     }
 
     /// Event counters.
@@ -362,8 +387,9 @@ impl Ensemble {
     pub fn heap_bytes(&self) -> usize {
         self.nl.capacity()
             + 8 * (self.sh.capacity() + self.st.capacity() + self.lsum.capacity())
-            + 4 * self.r.capacity()
-            + 2 * self.tag.capacity()
+            + 4 * (self.r.capacity() + self.xr.capacity())
+            + 2 * (self.tag.capacity() + self.xtag.capacity())
+            + 4 * (self.ext.capacity() + self.xfree.capacity())
             + 4 * self.pair.capacity()
             + 2 * (self.gen_.capacity() + self.free.capacity())
             + std::mem::size_of::<Pending>() * self.pending.capacity()
@@ -396,7 +422,19 @@ impl Ensemble {
 
     /// Pair tag of slip-link j of chain c.
     pub fn link_tag(&self, c: usize, j: usize) -> u16 {
-        self.tag[c * self.cap + j]
+        if j < self.inl {
+            self.tag[c * self.inl + j]
+        } else {
+            self.xtag[(self.ext[c] as usize - 1) * self.xcap + j - self.inl]
+        }
+    }
+
+    fn set_tag(&mut self, c: usize, j: usize, t: u16) {
+        if j < self.inl {
+            self.tag[c * self.inl + j] = t;
+        } else {
+            self.xtag[(self.ext[c] as usize - 1) * self.xcap + j - self.inl] = t;
+        }
     }
 
     /// The two chains of pair `tag`.
@@ -409,35 +447,43 @@ impl Ensemble {
         apply(&self.f, self.ref_strand(c, k))
     }
 
-    /// Index of component d of strand k of chain c: blocks of [`LANES`] strands stored
-    /// as x[LANES] y[LANES] z[LANES], so a chain's strands are one contiguous run.
+    /// Where strand k of chain c lives: (in the overflow pool, index of its x). Blocks of
+    /// [`LANES`] strands are stored as x[LANES] y[LANES] z[LANES], so a chain's inline
+    /// strands are one contiguous run and the chains follow each other without gaps.
     #[inline]
-    fn at(&self, c: usize, k: usize, d: usize) -> usize {
-        c * self.cap * 3 + (k / LANES) * 3 * LANES + d * LANES + k % LANES
+    fn at(&self, c: usize, k: usize) -> (bool, usize) {
+        let lane = (k % LANES) + (k / LANES) * 3 * LANES;
+        if k < self.inl {
+            (false, c * self.inl * 3 + lane)
+        } else {
+            let kk = k - self.inl;
+            (
+                true,
+                (self.ext[c] as usize - 1) * self.xcap * 3 + (kk / LANES) * 3 * LANES + kk % LANES,
+            )
+        }
     }
 
     #[inline]
     fn ref_strand(&self, c: usize, k: usize) -> [Real; 3] {
-        let i = self.at(c, k, 0);
-        [
-            self.r[i] as Real,
-            self.r[i + LANES] as Real,
-            self.r[i + 2 * LANES] as Real,
-        ]
+        let v = self.ref_raw(c, k);
+        [v[0] as Real, v[1] as Real, v[2] as Real]
     }
 
     #[inline]
     fn ref_raw(&self, c: usize, k: usize) -> [f32; 3] {
-        let i = self.at(c, k, 0);
-        [self.r[i], self.r[i + LANES], self.r[i + 2 * LANES]]
+        let (x, i) = self.at(c, k);
+        let a = if x { &self.xr } else { &self.r };
+        [a[i], a[i + LANES], a[i + 2 * LANES]]
     }
 
     #[inline]
     fn put_raw(&mut self, c: usize, k: usize, r: [f32; 3]) {
-        let i = self.at(c, k, 0);
-        self.r[i] = r[0];
-        self.r[i + LANES] = r[1];
-        self.r[i + 2 * LANES] = r[2];
+        let (x, i) = self.at(c, k);
+        let a = if x { &mut self.xr } else { &mut self.r };
+        a[i] = r[0];
+        a[i + LANES] = r[1];
+        a[i + 2 * LANES] = r[2];
     }
 
     #[inline]
@@ -506,7 +552,8 @@ impl Ensemble {
             (2.0 * cm[(0, 2)]) as f32,
             (2.0 * cm[(1, 2)]) as f32,
         ];
-        let cap = self.cap;
+        let (inl, xcap) = (self.inl, self.xcap);
+        let nb_inl = inl / LANES;
         let mut mt = [0.0f64; 6];
         let mut ma = [[0.0f32; LANES]; 6];
         let flush = |ma: &mut [[f32; LANES]; 6], mt: &mut [f64; 6]| {
@@ -517,13 +564,20 @@ impl Ensemble {
         };
         for (c, ((chunk, lsum), &nl)) in self
             .r
-            .chunks_exact(3 * cap)
+            .chunks_exact(3 * inl)
             .zip(self.lsum.iter_mut())
             .zip(self.nl.iter())
             .enumerate()
         {
             let nb = (nl as usize).saturating_sub(1).div_ceil(LANES);
-            let la = lanes::chain(&chunk[..nb * 3 * LANES], &cf, &mut ma);
+            let mut la = lanes::chain(&chunk[..nb.min(nb_inl) * 3 * LANES], &cf, &mut ma);
+            if nb > nb_inl {
+                let o = (self.ext[c] as usize - 1) * xcap * 3;
+                let lx = lanes::chain(&self.xr[o..o + (nb - nb_inl) * 3 * LANES], &cf, &mut ma);
+                for (a, b) in la.iter_mut().zip(lx) {
+                    *a += b;
+                }
+            }
             *lsum = ((la[0] + la[2]) + (la[1] + la[3])) as Real;
             if c % FLUSH == FLUSH - 1 {
                 flush(&mut ma, &mut mt);
@@ -534,20 +588,49 @@ impl Ensemble {
         self.quiet = 0;
     }
 
-    fn grow(&mut self) {
-        let old = self.cap;
-        let cap = old + LANES;
-        let mut r = vec![0.0f32; self.np * cap * 3];
-        let mut tag = vec![0u16; self.np * cap];
-        for c in 0..self.np {
-            // Blocks keep their layout: the chain's run just gets one more block.
-            r[c * cap * 3..c * cap * 3 + old * 3]
-                .copy_from_slice(&self.r[c * old * 3..(c + 1) * old * 3]);
-            tag[c * cap..c * cap + old].copy_from_slice(&self.tag[c * old..(c + 1) * old]);
+    /// Makes room for `links` slip-links (and strands) on chain c: an overflow block when
+    /// the inline slots are too few, and larger overflow blocks for the whole pool when
+    /// even that is not enough (rare; an allocation, never per step).
+    fn ensure(&mut self, c: usize, links: usize) {
+        if links <= self.inl {
+            return;
         }
-        self.r = r;
-        self.tag = tag;
-        self.cap = cap;
+        if self.ext[c] == 0 {
+            let b = match self.xfree.pop() {
+                Some(b) => b as usize,
+                None => {
+                    let b = self.xtag.len() / self.xcap;
+                    self.xr.resize((b + 1) * self.xcap * 3, 0.0);
+                    self.xtag.resize((b + 1) * self.xcap, 0);
+                    b
+                }
+            };
+            self.ext[c] = b as u32 + 1;
+        }
+        while links > self.inl + self.xcap {
+            let (old, new) = (self.xcap, self.xcap + 2 * LANES);
+            let blocks = self.xtag.len() / old;
+            let mut xr = vec![0.0f32; blocks * new * 3];
+            let mut xt = vec![0u16; blocks * new];
+            for b in 0..blocks {
+                // Sub-blocks keep their layout: each block just gets more of them.
+                xr[b * new * 3..b * new * 3 + old * 3]
+                    .copy_from_slice(&self.xr[b * old * 3..(b + 1) * old * 3]);
+                xt[b * new..b * new + old].copy_from_slice(&self.xtag[b * old..(b + 1) * old]);
+            }
+            self.xr = xr;
+            self.xtag = xt;
+            self.xcap = new;
+        }
+    }
+
+    /// Returns chain c's overflow block to the pool once it is well inside its inline
+    /// slots again (hysteresis of one lane block; the block's slots are zero by then).
+    fn shrink(&mut self, c: usize) {
+        if self.ext[c] > 0 && (self.nl[c] as usize) + LANES <= self.inl {
+            self.xfree.push(self.ext[c] - 1);
+            self.ext[c] = 0;
+        }
     }
 
     /// Opens strand slot k of chain c (shifting strands k.. up by one).
@@ -571,18 +654,23 @@ impl Ensemble {
 
     fn insert_tag(&mut self, c: usize, j: usize, t: u16) {
         let n = self.nl[c] as usize;
-        let b = c * self.cap;
-        self.tag.copy_within(b + j..b + n, b + j + 1);
-        self.tag[b + j] = t;
+        for i in (j..n).rev() {
+            let v = self.link_tag(c, i);
+            self.set_tag(c, i + 1, v);
+        }
+        self.set_tag(c, j, t);
         self.nl[c] += 1;
     }
 
     fn remove_tag(&mut self, c: usize, j: usize) {
         let n = self.nl[c] as usize;
-        let b = c * self.cap;
-        self.tag.copy_within(b + j + 1..b + n, b + j);
-        self.tag[b + n - 1] = 0;
+        for i in j..n - 1 {
+            let v = self.link_tag(c, i + 1);
+            self.set_tag(c, i, v);
+        }
+        self.set_tag(c, n - 1, 0);
         self.nl[c] -= 1;
+        self.shrink(c);
     }
 
     /// Subtracts strand k of chain c from lsum and M, returning its length.
@@ -673,7 +761,7 @@ impl Ensemble {
         let n = self.nl[c] as usize;
         debug_assert!(n > 0);
         let j = if head { 0 } else { n - 1 };
-        let t = self.tag[c * self.cap + j];
+        let t = self.link_tag(c, j);
         if n == 1 {
             self.remove_tag(c, 0);
             self.split_ends(c);
@@ -694,9 +782,8 @@ impl Ensemble {
         } else {
             a as usize
         };
-        let base = d * self.cap;
         let jd = (0..self.nl[d] as usize)
-            .find(|&i| self.tag[base + i] == t)
+            .find(|&i| self.link_tag(d, i) == t)
             .expect("partner slip-link present");
         self.release(d, jd, k);
         self.free_tag(t);
@@ -756,9 +843,10 @@ impl Ensemble {
         let Some((d, s)) = self.draw_partner(c, rng) else {
             return false;
         };
-        if self.nl[c] as usize + 1 >= self.cap || self.nl[d] as usize + 1 >= self.cap {
-            self.grow();
-        }
+        // After the insertion each of c and d has one more link and strand: nl + 1 links
+        // (and nl strands) must fit in the chain's slots.
+        self.ensure(c, self.nl[c] as usize + 1);
+        self.ensure(d, self.nl[d] as usize + 1);
         // Partner: split strand s of d at a uniform fraction; L and M are unchanged.
         let x: Real = rng.random();
         let r = self.ref_strand(d, s);
@@ -799,7 +887,7 @@ impl Ensemble {
         self.pending.push_back(Pending {
             tag: t,
             gen_: self.gen_[t as usize],
-            born: self.counters.time,
+            born: self.counters.time as f32,
         });
         true
     }
@@ -886,7 +974,7 @@ impl Ensemble {
         }
         // Survival filter of the hooking rate.
         while let Some(p) = self.pending.front() {
-            if self.counters.time - p.born < k.survival - 1e-9 {
+            if self.counters.time - (p.born as Real) < k.survival - 1e-6 {
                 break;
             }
             if self.gen_[p.tag as usize] == p.gen_ {
@@ -974,15 +1062,26 @@ impl Ensemble {
 
     /// Checks every invariant; returns a description of the first violation.
     pub fn check(&self) -> Result<(), String> {
-        let cap = self.cap;
         let mut seen = vec![0u8; self.pair.len()];
+        let mut used = vec![false; self.xtag.len() / self.xcap.max(1)];
+        for &b in &self.xfree {
+            used[b as usize] = true;
+        }
         for c in 0..self.np {
             let n = self.nl[c] as usize;
+            let cap = self.capacity(c);
+            if self.ext[c] > 0 {
+                let b = self.ext[c] as usize - 1;
+                if used[b] {
+                    return Err(format!("chain {c}: overflow block {b} shared or free"));
+                }
+                used[b] = true;
+            }
             if n > cap {
                 return Err(format!("chain {c}: {n} links > capacity {cap}"));
             }
             for j in 0..n {
-                let t = self.tag[c * cap + j] as usize;
+                let t = self.link_tag(c, j) as usize;
                 if t >= self.pair.len() {
                     return Err(format!("chain {c} link {j}: tag {t} out of range"));
                 }
@@ -998,7 +1097,7 @@ impl Ensemble {
                 seen[t] += 1;
                 let d = if a as usize == c { b } else { a } as usize;
                 let back = (0..self.nl[d] as usize)
-                    .filter(|&i| self.tag[d * cap + i] as usize == t)
+                    .filter(|&i| self.link_tag(d, i) as usize == t)
                     .count();
                 if back != 1 {
                     return Err(format!(
@@ -1021,6 +1120,11 @@ impl Ensemble {
                     return Err(format!("chain {c}: unused slot {s} not zero"));
                 }
             }
+            for j in n..cap {
+                if self.link_tag(c, j) != 0 {
+                    return Err(format!("chain {c}: unused tag slot {j} not zero"));
+                }
+            }
             if !(self.sh[c].is_finite() && self.st[c].is_finite()) {
                 return Err(format!("chain {c}: non-finite end"));
             }
@@ -1040,5 +1144,29 @@ impl Ensemble {
         let mut e = self.clone();
         e.refresh();
         e.raw_stress()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn overflow_pool_growth_keeps_the_strands() {
+        let mut rng = crate::rng::stream(1, 1, 0, 0);
+        let mut e = Ensemble::initial(20, 7, &mut rng);
+        let before: Vec<[Real; 3]> = (0..7).map(|k| e.strand(3, k)).collect();
+        e.ensure(3, 13);
+        e.ensure(5, 13);
+        let xcap = e.xcap;
+        e.ensure(3, e.inl + xcap + 1);
+        assert!(e.xcap > xcap);
+        let after: Vec<[Real; 3]> = (0..7).map(|k| e.strand(3, k)).collect();
+        assert_eq!(before, after);
+        e.check().unwrap();
+        // A chain with an overflow block hands it back once it is short again.
+        e.shrink(3);
+        assert_eq!(e.capacity(3), e.inl);
+        e.check().unwrap();
     }
 }

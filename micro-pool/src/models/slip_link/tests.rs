@@ -56,10 +56,20 @@ fn invariants_hold_at_rest_and_under_flow() {
     run_steps(&mut m, 2000, 4000, 0.05, &flow);
     check_all(&m);
     // Capacity growth keeps the invariants too (Z fluctuates past the first capacity).
-    for e in m.ensembles() {
-        let zmax = (0..e.chains()).map(|c| e.links(c)).max().unwrap();
-        assert!(zmax < e.capacity());
-    }
+    // Some chains outgrow their inline slots (overflow blocks are in use).
+    let over: usize = m
+        .ensembles()
+        .iter()
+        .map(|e| {
+            (0..e.chains())
+                .filter(|&c| e.capacity(c) > e.inline_slots())
+                .count()
+        })
+        .sum();
+    assert!(
+        over > 0,
+        "no chain used an overflow block: the test misses that path"
+    );
 }
 
 #[test]
