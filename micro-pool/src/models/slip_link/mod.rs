@@ -62,6 +62,24 @@
 //!   `StatePayload::Conformation(A)` deforms the ensemble the model holds (assumed in
 //!   equilibrium) affinely by F = A^{1/2}, so that its W becomes A W_eq.
 
+//!
+//! # Speed (issue 4, item 6)
+//!
+//! `mss bench micro --model slip-link --z0 7 --chains 1000 --particles 3304 [--shear 0.01]`
+//! times Δt = 0.005 steps of the paper's working set (3304 × 1000 chains, 0.94 GB,
+//! 284 bytes per chain). Per chain-step the model does: two normals (bulk ziggurat on
+//! the ChaCha8 keystream, ≈ 55 instructions with the keystream), the ends update and
+//! the event check (≈ 80 instructions), and under flow the strand pass (≈ 150
+//! instructions: SSE, 4 strands per lane block, one sqrt and one division per strand).
+//! Instruction counts from `valgrind --tool=callgrind`: 138 per chain-step at rest, 290
+//! under shear. With the data in cache this is ≈ 16 ns (rest) and ≈ 31 ns (shear) of
+//! CPU time per chain-step; on the 0.94 GB working set the shear step streams ≈ 190
+//! bytes per chain-step (strand slots 144, ends and cached lengths ≈ 50) and is bound by
+//! the memory bandwidth (single-thread streaming read measured at ≈ 6 GB/s on the shared
+//! development machine with `cargo run --release -p micro-pool --example membw`). At
+//! rest only the ends are touched (no strand pass: κ = 0 leaves the reference-frame
+//! strands, their cached lengths and the stress moment unchanged).
+
 pub mod doi_takimoto;
 pub mod equilibration;
 
