@@ -129,7 +129,10 @@ pub struct SphConfig {
     pub h_factor: Real,
     /// XSPH coefficient ε1 (eq 31), in [0, 1].
     pub xsph: Real,
-    /// Particle shifting coefficient ε2 = Xu et al.'s C (shift C U_max Δt R), in [0, 1].
+    /// Particle shifting law.
+    pub shifting_law: ShiftingLaw,
+    /// Shifting coefficient: ε2 = Xu et al.'s C (shift C U_max Δt R), in [0, 1]; or the
+    /// Fickian A (shift −A h |v| Δt ∇C), in [0, 10].
     pub shifting: Real,
     /// How wall particles get their velocity from the mirror point.
     pub wall_velocity: WallVelocity,
@@ -142,11 +145,22 @@ impl Default for SphConfig {
         SphConfig {
             h_factor: 1.3,
             xsph: 0.1,
-            shifting: 0.1,
+            shifting_law: ShiftingLaw::Fickian,
+            shifting: 2.0,
             wall_velocity: WallVelocity::Msph,
             max_density_deviation: 0.05,
         }
     }
+}
+
+/// Particle shifting laws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ShiftingLaw {
+    /// Xu, Stansby & Laurence (2009), the paper's choice.
+    Xu,
+    /// Fickian shifting down the concentration gradient (Lind et al. 2012).
+    Fickian,
 }
 
 /// Interpolation of the fluid velocity at a wall particle's mirror point.
@@ -355,12 +369,12 @@ impl Config {
                 "must lie in [0, 1]",
             ));
         }
-        if !(0.0..=1.0).contains(&s.shifting) {
-            return Err(range(
-                "sph.shifting",
-                format!("{}", s.shifting),
-                "must lie in [0, 1]",
-            ));
+        let (max_shift, allowed) = match s.shifting_law {
+            ShiftingLaw::Xu => (1.0, "must lie in [0, 1] for shifting-law = \"xu\""),
+            ShiftingLaw::Fickian => (10.0, "must lie in [0, 10] for shifting-law = \"fickian\""),
+        };
+        if !(0.0..=max_shift).contains(&s.shifting) {
+            return Err(range("sph.shifting", format!("{}", s.shifting), allowed));
         }
         if !(s.max_density_deviation > 0.0 && s.max_density_deviation <= 0.5) {
             return Err(range(
@@ -453,6 +467,16 @@ impl Config {
             limits,
             dt,
         })
+    }
+
+    /// The same scene at another resolution (spacing b/r); an automatic Δt follows the
+    /// new limits, an explicit one is kept.
+    pub fn with_resolution(&self, r: u32) -> Result<Config, ConfigError> {
+        let mut raw = self.raw.clone();
+        raw.geometry.resolution = r;
+        let mut c = Config::validate(raw, &self.text, &self.source)?;
+        c.raw.name = format!("{}-r{r}", self.raw.name);
+        Ok(c)
     }
 
     /// Number of time steps to reach `time.end`.

@@ -12,3 +12,4 @@ pub mod report;
 pub mod run;
 pub mod solver;
 pub mod sph;
+pub mod study;

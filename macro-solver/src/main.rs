@@ -36,6 +36,17 @@ enum Command {
         /// Scene config (TOML).
         config: PathBuf,
     },
+    /// Run a scene at several resolutions and print the error table (analytic scenes).
+    Converge {
+        /// Scene config (TOML) with an analytic solution.
+        config: PathBuf,
+        /// Resolutions r (particle spacing b/r).
+        #[arg(long, num_args = 1.., default_values_t = [1, 2, 4])]
+        resolutions: Vec<u32>,
+        /// Parent directory of the runs.
+        #[arg(long, default_value = "runs/converge")]
+        out: PathBuf,
+    },
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(macro_solver::bench::BenchCommand),
@@ -69,6 +80,15 @@ fn main_inner() -> anyhow::Result<()> {
         Command::Check { config } => {
             let cfg = load(Some(&config))?;
             println!("{}", macro_solver::report::check(&cfg));
+        }
+        Command::Converge {
+            config,
+            resolutions,
+            out,
+        } => {
+            let cfg = load(Some(&config))?;
+            let s = macro_solver::study::converge(&cfg, &resolutions, &out)?;
+            println!("{}", macro_solver::study::table(&cfg, &resolutions, &s));
         }
         Command::Bench(b) => macro_solver::bench::run(b)?,
     }

@@ -10,13 +10,13 @@
 //! (continuity would accumulate round-off and shifting errors over 10⁵ steps) and the
 //! walls fill every support, so it has no free-surface deficit here.
 
-use crate::config::{Config, WallVelocity};
+use crate::config::{Config, ShiftingLaw, WallVelocity};
 use crate::coupling::{Coupling, CouplingError};
 use crate::geometry::{Geometry, wrap};
 use crate::sph::cells::{CellList, Neighbours};
 use crate::sph::kernel::Wendland;
 use crate::sph::msph::Msph;
-use crate::sph::{eos, walls, xsph, xu_shifting};
+use crate::sph::{eos, fickian_shifting, walls, xsph, xu_shifting};
 use micro_pool::StepCtx;
 use micro_pool::math::{Mat3, Real, Vec2};
 use rayon::prelude::*;
@@ -42,7 +42,7 @@ pub enum SolverError {
     },
     /// Density left the weakly compressible regime.
     #[error(
-        "step {step} (t = {time:.4} τe): density of fluid particle {particle} is {rho:.5}, |ρ − 1| = {dev:.3e} exceeds sph.max-density-deviation = {bound}; raise C3 or lower the flow rate"
+        "step {step} (t = {time:.4} τe): density of fluid particle {particle} is {rho:.5}, |ρ − 1| = {dev:.3e} exceeds sph.max-density-deviation = {bound}: the run is unstable (check Δt with `mss check`) or too compressible (raise C3)"
     )]
     DensityDrift {
         /// Step.
@@ -108,8 +108,12 @@ pub struct Params {
     pub force: Vec2,
     /// XSPH ε1.
     pub xsph: Real,
-    /// Shifting ε2.
+    /// Shifting law.
+    pub shifting_law: ShiftingLaw,
+    /// Shifting coefficient.
     pub shifting: Real,
+    /// Smoothing length.
+    pub h: Real,
     /// Wall velocity interpolation.
     pub wall_velocity: WallVelocity,
     /// Density bound.
@@ -130,7 +134,9 @@ impl Params {
             c3: r.physics.c3,
             force: Vec2::new(r.physics.force[0], r.physics.force[1]),
             xsph: r.sph.xsph,
+            shifting_law: r.sph.shifting_law,
             shifting: r.sph.shifting,
+            h: c.h,
             wall_velocity: r.sph.wall_velocity,
             max_density_deviation: r.sph.max_density_deviation,
             dt: c.dt,
@@ -180,9 +186,7 @@ pub struct Solver {
     msph: Msph,
     msph_mirror: Msph,
     vel_all: Vec<[Real; 2]>,
-    vel_vec: Vec<Vec2>,
     t_all: Vec<[Real; 3]>,
-    grad_v: Vec<[(Real, Vec2); 2]>,
     grad_t: Vec<[(Real, Vec2); 3]>,
     xsph_dv: Vec<Vec2>,
     shift: Vec<Vec2>,
@@ -229,9 +233,7 @@ impl Solver {
             msph: Msph::default(),
             msph_mirror: Msph::default(),
             vel_all: vec![[0.0; 2]; nf + nw],
-            vel_vec: vec![Vec2::zeros(); nf + nw],
             t_all: vec![[0.0; 3]; nf + nw],
-            grad_v: vec![[(0.0, Vec2::zeros()); 2]; nf],
             grad_t: vec![[(0.0, Vec2::zeros()); 3]; nf],
             xsph_dv: vec![Vec2::zeros(); nf],
             shift: vec![Vec2::zeros(); nf],
@@ -250,6 +252,11 @@ impl Solver {
     }
 
     /// Advance one step, taking σ(p) from `coupling`.
+    ///
+    /// Passes over the neighbour pairs: the search (which also sums the density and the
+    /// shifting direction), the mirror points (wall velocity), the fluid MSPH systems
+    /// with the velocity gradient (XSPH comes from the same sums), the mirror points
+    /// again (wall stress), and the stress divergence.
     pub fn step(&mut self, coupling: &mut dyn Coupling) -> Result<StepInfo, SolverError> {
         let nf = self.x.len();
         let nw = self.geom.wall.len();
@@ -266,51 +273,33 @@ impl Solver {
             .search(&cells, &self.all_x, nf, &self.geom.mirror, &self.kernel);
 
         // Summation density, EOS, volumes.
-        let (nb, mass) = (&self.nb, self.mass);
-        self.rho.par_iter_mut().enumerate().for_each(|(i, r)| {
-            *r = mass * nb.range(i).map(|k| nb.w[k]).sum::<Real>();
-        });
-        let (mut dmax, mut dsum, mut worst) = (0.0, 0.0, 0);
-        for (i, r) in self.rho.iter().enumerate() {
-            let d = (r - 1.0).abs();
-            dsum += d * d;
-            if d > dmax || d.is_nan() {
-                dmax = d;
-                worst = i;
-            }
-        }
-        if !dmax.is_finite() || dmax > prm.max_density_deviation {
-            if !dmax.is_finite() {
-                return Err(SolverError::NonFinite {
-                    step,
-                    time,
-                    particle: worst,
-                    quantity: "density",
-                    value: format!("{}", self.rho[worst]),
-                });
-            }
-            return Err(SolverError::DensityDrift {
-                step,
-                time,
-                particle: worst,
-                rho: self.rho[worst],
-                dev: dmax,
-                bound: prm.max_density_deviation,
+        let mass = self.mass;
+        let sums = &self.nb.sums;
+        self.rho
+            .par_iter_mut()
+            .zip(self.p.par_iter_mut())
+            .zip(self.vol[..nf].par_iter_mut())
+            .enumerate()
+            .for_each(|(i, ((r, p), v))| {
+                *r = mass * sums[i].w;
+                *p = eos::pressure(prm.c3, *r);
+                *v = mass / *r;
             });
-        }
-        for i in 0..nf {
-            self.vol[i] = mass / self.rho[i];
-            self.p[i] = eos::pressure(prm.c3, self.rho[i]);
-        }
+        self.check_density(step, time)?;
+        let (dmax, dsum) = self
+            .rho
+            .par_iter()
+            .map(|r| {
+                let d = (r - 1.0).abs();
+                (d, d * d)
+            })
+            .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1 + b.1));
 
-        // MSPH systems.
-        let mut fallbacks = self.msph.build(&self.nb, &self.vol);
-        fallbacks += self.msph_mirror.build(&self.nb_mirror, &self.vol);
-
-        // Wall velocities, then κ.
+        // Wall velocities from the mirror points.
         for i in 0..nf {
             self.vel_all[i] = [self.v[i].x, self.v[i].y];
         }
+        let mut fallbacks = self.msph_mirror.build(&self.nb_mirror, &self.vol);
         walls::velocity(
             prm.wall_velocity,
             &self.nb_mirror,
@@ -322,38 +311,54 @@ impl Solver {
         for w in 0..nw {
             self.vel_all[nf + w] = [self.wall_v[w].x, self.wall_v[w].y];
         }
-        let own: Vec<[Real; 2]> = self.vel_all[..nf].to_vec();
-        self.msph.solve(
-            &self.nb,
-            &self.vol,
-            &self.vel_all,
-            Some(&own),
-            &mut self.grad_v,
-        );
-        for (k, g) in self.kappa.iter_mut().zip(&self.grad_v) {
-            *k = Mat3::new(
-                g[0].1.x, g[0].1.y, 0.0, g[1].1.x, g[1].1.y, 0.0, 0.0, 0.0, 0.0,
-            );
-        }
-        for i in 0..nf {
-            self.vel_vec[i] = self.v[i];
-        }
-        self.vel_vec[nf..].copy_from_slice(&self.wall_v);
-        xsph::correction(
-            prm.xsph,
-            &self.nb,
-            &self.vol,
-            &self.vel_vec,
-            &mut self.xsph_dv,
-        );
-        let umax = self.v.iter().map(|v| v.norm()).fold(0.0, Real::max);
-        xu_shifting::shifts(
-            prm.shifting,
-            umax * prm.dt,
-            self.geom.spacing,
-            &self.nb,
-            &mut self.shift,
-        );
+
+        // Fluid MSPH systems, κ, XSPH and shifting in one pass.
+        let umax = self
+            .v
+            .par_iter()
+            .map(|v| v.norm())
+            .reduce(|| 0.0, Real::max);
+        let (nb, vol, vel) = (&self.nb, &self.vol, &self.vel_all);
+        let spacing = self.geom.spacing;
+        self.msph.inv.resize(nf, None);
+        fallbacks += self
+            .msph
+            .inv
+            .par_iter_mut()
+            .zip(self.kappa.par_iter_mut())
+            .zip(self.xsph_dv.par_iter_mut())
+            .zip(self.shift.par_iter_mut())
+            .enumerate()
+            .map(|(i, (((inv, kap), xs), sh))| {
+                let m = Msph::system(i, nb, vol);
+                let rhs = Msph::gather(i, nb, vol, vel);
+                *inv = Msph::invert(&m);
+                let g = match *inv {
+                    Some(mi) => [mi * rhs[0], mi * rhs[1]].map(|x| Vec2::new(x.y, x.z)),
+                    None => {
+                        let r = Msph::fallback(i, nb, vol, vel, Some(&vel[i]));
+                        [r[0].1, r[1].1]
+                    }
+                };
+                *kap = Mat3::new(g[0].x, g[0].y, 0.0, g[1].x, g[1].y, 0.0, 0.0, 0.0, 0.0);
+                let vi = Vec2::new(vel[i][0], vel[i][1]);
+                *xs = xsph::correction(prm.xsph, Vec2::new(rhs[0].x, rhs[1].x), m[(0, 0)], vi);
+                *sh = match prm.shifting_law {
+                    ShiftingLaw::Xu => {
+                        xu_shifting::shift(prm.shifting, umax * prm.dt, spacing, &nb.sums[i])
+                    }
+                    ShiftingLaw::Fickian => fickian_shifting::shift(
+                        prm.shifting,
+                        prm.h,
+                        vi.norm(),
+                        prm.dt,
+                        Vec2::new(m[(1, 0)], m[(2, 0)]),
+                        spacing,
+                    ),
+                };
+                usize::from(inv.is_none())
+            })
+            .sum::<usize>();
 
         // Micro stress under κ_n, then the total stress of eq 12.
         let ctx = StepCtx {
@@ -366,53 +371,61 @@ impl Solver {
             .step(&ctx, &self.kappa, &mut self.sigma_p)
             .map_err(|source| SolverError::Coupling { step, source })?;
         let scale = (1.0 - prm.c2) / self.eta0_p;
-        for i in 0..nf {
-            let (sp, k) = (&self.sigma_p[i], &self.kappa[i]);
-            let s = [
-                scale * sp[(0, 0)] + prm.c2 * 2.0 * k[(0, 0)],
-                scale * 0.5 * (sp[(0, 1)] + sp[(1, 0)]) + prm.c2 * (k[(0, 1)] + k[(1, 0)]),
-                scale * sp[(1, 1)] + prm.c2 * 2.0 * k[(1, 1)],
-            ];
-            self.sigma[i] = s;
-            self.t_all[i] = [s[0] - self.p[i], s[1], s[2] - self.p[i]];
-        }
+        let (sp, kap, pr) = (&self.sigma_p, &self.kappa, &self.p);
+        self.sigma
+            .par_iter_mut()
+            .zip(self.t_all[..nf].par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (s, t))| {
+                let (sp, k) = (&sp[i], &kap[i]);
+                *s = [
+                    scale * sp[(0, 0)] + prm.c2 * 2.0 * k[(0, 0)],
+                    scale * 0.5 * (sp[(0, 1)] + sp[(1, 0)]) + prm.c2 * (k[(0, 1)] + k[(1, 0)]),
+                    scale * sp[(1, 1)] + prm.c2 * 2.0 * k[(1, 1)],
+                ];
+                *t = [s[0] - pr[i], s[1], s[2] - pr[i]];
+            });
+        let (fluid_t, wall_t) = self.t_all.split_at_mut(nf);
         walls::stress(
             &self.nb_mirror,
             &self.msph_mirror,
             &self.vol,
-            &self.t_all[..nf],
+            fluid_t,
             &self.geom,
-            &mut self.wall_t,
+            wall_t,
         );
-        self.t_all[nf..].copy_from_slice(&self.wall_t);
-        let own_t: Vec<[Real; 3]> = self.t_all[..nf].to_vec();
-        self.msph.solve(
-            &self.nb,
-            &self.vol,
-            &self.t_all,
-            Some(&own_t),
-            &mut self.grad_t,
-        );
+        self.msph
+            .solve(&self.nb, &self.vol, &self.t_all, true, &mut self.grad_t);
 
         // Momentum, positions, shifting.
         let dt = prm.dt;
-        for i in 0..nf {
-            let g = &self.grad_t[i];
-            let div = Vec2::new(g[0].1.x + g[1].1.y, g[1].1.x + g[2].1.y);
-            let acc = (div / self.rho[i] + prm.force) / prm.c1;
-            let vn = self.v[i] + acc * dt;
-            let mut xn = self.x[i] + (vn + self.xsph_dv[i]) * dt;
-            let sh = self.shift[i];
-            xn += sh;
-            let k = &self.kappa[i];
-            let dv = Vec2::new(
-                k[(0, 0)] * sh.x + k[(0, 1)] * sh.y,
-                k[(1, 0)] * sh.x + k[(1, 1)] * sh.y,
-            );
-            self.v[i] = vn + dv;
-            xn.x = wrap(xn.x, lx);
-            self.x[i] = xn;
-        }
+        let (gt, rho, xs, shv, kap) = (
+            &self.grad_t,
+            &self.rho,
+            &self.xsph_dv,
+            &self.shift,
+            &self.kappa,
+        );
+        self.x
+            .par_iter_mut()
+            .zip(self.v.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (x, v))| {
+                let g = &gt[i];
+                let div = Vec2::new(g[0].1.x + g[1].1.y, g[1].1.x + g[2].1.y);
+                let acc = (div / rho[i] + prm.force) / prm.c1;
+                let vn = *v + acc * dt;
+                let sh = shv[i];
+                let k = &kap[i];
+                let dv = Vec2::new(
+                    k[(0, 0)] * sh.x + k[(0, 1)] * sh.y,
+                    k[(1, 0)] * sh.x + k[(1, 1)] * sh.y,
+                );
+                let mut xn = *x + (vn + xs[i]) * dt + sh;
+                xn.x = wrap(xn.x, lx);
+                *x = xn;
+                *v = vn + dv;
+            });
         self.check_fields(step + 1, time + dt)?;
         self.step += 1;
         self.time = time + dt;
@@ -423,47 +436,75 @@ impl Solver {
         })
     }
 
-    fn check_fields(&self, step: u64, time: Real) -> Result<(), SolverError> {
-        for i in 0..self.x.len() {
-            let (x, v) = (self.x[i], self.v[i]);
-            if !(v.x.is_finite() && v.y.is_finite()) {
+    fn check_density(&self, step: u64, time: Real) -> Result<(), SolverError> {
+        let bound = self.params.max_density_deviation;
+        let bad = self
+            .rho
+            .par_iter()
+            .position_first(|r| (r - 1.0).abs().is_nan() || (r - 1.0).abs() > bound);
+        if let Some(i) = bad {
+            let rho = self.rho[i];
+            if !rho.is_finite() {
                 return Err(SolverError::NonFinite {
                     step,
                     time,
                     particle: i,
-                    quantity: "velocity",
-                    value: format!("({}, {})", v.x, v.y),
+                    quantity: "density",
+                    value: format!("{rho}"),
                 });
             }
-            if !(x.x.is_finite() && x.y.is_finite()) {
-                return Err(SolverError::NonFinite {
-                    step,
-                    time,
-                    particle: i,
-                    quantity: "position",
-                    value: format!("({}, {})", x.x, x.y),
-                });
-            }
-            let s = self.sigma[i];
-            if !s.iter().all(|c| c.is_finite()) {
-                return Err(SolverError::NonFinite {
-                    step,
-                    time,
-                    particle: i,
-                    quantity: "stress",
-                    value: format!("{s:?}"),
-                });
-            }
-            if !self.geom.inside_fluid(x) {
-                return Err(SolverError::Escaped {
-                    step,
-                    time,
-                    particle: i,
-                    x: x.x,
-                    y: x.y,
-                });
-            }
+            return Err(SolverError::DensityDrift {
+                step,
+                time,
+                particle: i,
+                rho,
+                dev: (rho - 1.0).abs(),
+                bound,
+            });
         }
         Ok(())
+    }
+
+    fn check_fields(&self, step: u64, time: Real) -> Result<(), SolverError> {
+        let bad = (0..self.x.len()).into_par_iter().find_first(|&i| {
+            let (x, v, s) = (self.x[i], self.v[i], self.sigma[i]);
+            let finite = v.x.is_finite() && v.y.is_finite() && x.x.is_finite() && x.y.is_finite();
+            !(finite && s.iter().all(|c| c.is_finite()) && self.geom.inside_fluid(x))
+        });
+        let Some(i) = bad else { return Ok(()) };
+        let (x, v, s) = (self.x[i], self.v[i], self.sigma[i]);
+        Err(if !(v.x.is_finite() && v.y.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "velocity",
+                value: format!("({}, {})", v.x, v.y),
+            }
+        } else if !(x.x.is_finite() && x.y.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "position",
+                value: format!("({}, {})", x.x, x.y),
+            }
+        } else if !s.iter().all(|c| c.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "stress",
+                value: format!("{s:?}"),
+            }
+        } else {
+            SolverError::Escaped {
+                step,
+                time,
+                particle: i,
+                x: x.x,
+                y: x.y,
+            }
+        })
     }
 }

@@ -34,10 +34,68 @@ pub fn sym_from_array(a: &[Real; 6]) -> Mat3 {
 /// tensors positive definite under any flow (E A Eᵀ is congruent to A).
 pub fn deformation_step(kappa: &Mat3, dt: Real) -> Mat3 {
     let k = kappa * dt;
-    // A 2D gradient has zero z row and column; the general Padé exponential is exact to
-    // round-off for the small |κΔt| of a time step and costs little next to the model.
-    if k.iter().all(|x| *x == 0.0) {
-        return Mat3::identity();
+    let planar = k[(0, 2)] == 0.0
+        && k[(1, 2)] == 0.0
+        && k[(2, 0)] == 0.0
+        && k[(2, 1)] == 0.0
+        && k[(2, 2)] == 0.0;
+    if !planar {
+        return k.exp();
     }
-    k.exp()
+    // 2D gradient: closed form of the 2×2 exponential (Cayley–Hamilton),
+    // exp(M) = e^{τ/2} [c I + s (M − τ/2 I)], τ = tr M, q = τ²/4 − det M,
+    // c = cosh √q, s = sinh √q / √q (cos and sin for q < 0; series for small |q|).
+    let (a, b, c, d) = (k[(0, 0)], k[(0, 1)], k[(1, 0)], k[(1, 1)]);
+    let half = 0.5 * (a + d);
+    let q = half * half - (a * d - b * c);
+    let (ch, sh) = if q.abs() < 1e-8 {
+        (1.0 + 0.5 * q, 1.0 + q / 6.0)
+    } else if q > 0.0 {
+        let r = q.sqrt();
+        (r.cosh(), r.sinh() / r)
+    } else {
+        let r = (-q).sqrt();
+        (r.cos(), r.sin() / r)
+    };
+    let e = half.exp();
+    Mat3::new(
+        e * (ch + sh * (a - half)),
+        e * sh * b,
+        0.0,
+        e * sh * c,
+        e * (ch + sh * (d - half)),
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The closed-form 2D exponential agrees with nalgebra's Padé exponential for shear,
+    /// extension, rotation and mixed flows, and for tiny steps.
+    #[test]
+    fn planar_exponential_matches_pade() {
+        let cases = [
+            [0.0, 1.0, 0.0, 0.0],
+            [0.5, 0.0, 0.0, -0.5],
+            [0.0, 1.0, -1.0, 0.0],
+            [0.3, 0.7, -0.2, -0.1],
+            [1e-9, 2e-9, 0.0, -1e-9],
+        ];
+        for c in cases {
+            let k = Mat3::new(c[0], c[1], 0.0, c[2], c[3], 0.0, 0.0, 0.0, 0.0);
+            for dt in [1e-3, 0.1, 1.0] {
+                let closed = deformation_step(&k, dt);
+                let pade = (k * dt).exp();
+                assert!(
+                    (closed - pade).abs().max() < 1e-12 * pade.abs().max().max(1.0),
+                    "{c:?} dt {dt}"
+                );
+            }
+        }
+    }
 }

@@ -99,6 +99,20 @@ impl CellList {
     }
 }
 
+/// Sums over a query's neighbours that the search computes on the way, so that the
+/// density and the shifting vector need no pass of their own.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PairSums {
+    /// Σ_j W(|d|), the self term included when the query is a source point.
+    pub w: Real,
+    /// Σ_j |d| over neighbours at r > 0.
+    pub r: Real,
+    /// Number of neighbours at r > 0.
+    pub n: u32,
+    /// Σ_j −d/|d|³ over neighbours at r > 0 (Xu's shifting direction before r̄²).
+    pub push: Vec2,
+}
+
 /// Neighbour table of a set of query points: for each, the points within the kernel
 /// support, with their offset d = x_j − x_q, W and (dW/dr)/r.
 #[derive(Default)]
@@ -115,6 +129,8 @@ pub struct Neighbours {
     pub w: Vec<Real>,
     /// (dW/dr)/r at |d|: ∇_j W(x_j − x_q) = fw · d.
     pub fw: Vec<Real>,
+    /// Per-query sums.
+    pub sums: Vec<PairSums>,
 }
 
 impl Neighbours {
@@ -152,6 +168,7 @@ impl Neighbours {
             let n = queries.len();
             let cap = self.cap;
             self.count.resize(n, 0);
+            self.sums.resize(n, PairSums::default());
             self.j.resize(n * cap, 0);
             self.d.resize(n * cap, Vec2::zeros());
             self.w.resize(n * cap, 0.0);
@@ -159,14 +176,16 @@ impl Neighbours {
             let max = self
                 .count
                 .par_iter_mut()
+                .zip(self.sums.par_iter_mut())
                 .zip(self.j.par_chunks_mut(cap))
                 .zip(self.d.par_chunks_mut(cap))
                 .zip(self.w.par_chunks_mut(cap))
                 .zip(self.fw.par_chunks_mut(cap))
                 .zip(queries.par_iter())
-                .map(|(((((count, js), ds), ws), fws), q)| {
+                .map(|((((((count, sums), js), ds), ws), fws), q)| {
                     let mut k = 0usize;
                     let mut found = 0usize;
+                    let mut acc = PairSums::default();
                     cells.for_each_near(points, *q, |j, d| {
                         if j >= limit {
                             return;
@@ -176,15 +195,23 @@ impl Neighbours {
                             found += 1;
                             if k < cap {
                                 let r = dd.sqrt();
+                                let (w, fw) = kernel.w_and_dw_over_r(r);
                                 js[k] = j as u32;
                                 ds[k] = d;
-                                ws[k] = kernel.w(r);
-                                fws[k] = kernel.dw_over_r(r);
+                                ws[k] = w;
+                                fws[k] = fw;
+                                acc.w += w;
+                                if r > 0.0 {
+                                    acc.r += r;
+                                    acc.n += 1;
+                                    acc.push -= d / (dd * r);
+                                }
                                 k += 1;
                             }
                         }
                     });
                     *count = k as u32;
+                    *sums = acc;
                     found
                 })
                 .max()

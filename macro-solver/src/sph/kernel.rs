@@ -13,6 +13,7 @@ use micro_pool::math::Real;
 pub struct Wendland {
     /// Smoothing length h.
     pub h: Real,
+    inv_h: Real,
     alpha: Real,
 }
 
@@ -21,6 +22,7 @@ impl Wendland {
     pub fn new(h: Real) -> Self {
         Wendland {
             h,
+            inv_h: 1.0 / h,
             alpha: 7.0 / (4.0 * std::f64::consts::PI * h * h),
         }
     }
@@ -30,10 +32,25 @@ impl Wendland {
         2.0 * self.h
     }
 
+    /// W(r) and (dW/dr)/r together (the neighbour search needs both).
+    #[inline]
+    pub fn w_and_dw_over_r(&self, r: Real) -> (Real, Real) {
+        let q = r * self.inv_h;
+        if q >= 2.0 {
+            return (0.0, 0.0);
+        }
+        let t = 1.0 - 0.5 * q;
+        let t3 = self.alpha * t * t * t;
+        (
+            t3 * t * (2.0 * q + 1.0),
+            -5.0 * t3 * self.inv_h * self.inv_h,
+        )
+    }
+
     /// W(r).
     #[inline]
     pub fn w(&self, r: Real) -> Real {
-        let q = r / self.h;
+        let q = r * self.inv_h;
         if q >= 2.0 {
             return 0.0;
         }
@@ -45,7 +62,7 @@ impl Wendland {
     /// (dW/dr)/r, so that ∇W = (dW/dr)/r · (x − x').  Finite at r = 0.
     #[inline]
     pub fn dw_over_r(&self, r: Real) -> Real {
-        let q = r / self.h;
+        let q = r * self.inv_h;
         if q >= 2.0 {
             return 0.0;
         }
@@ -74,6 +91,8 @@ mod tests {
         for r in [0.1, 0.7, 1.5, 2.4] {
             let fd = (k.w(r + 1e-6) - k.w(r - 1e-6)) / 2e-6;
             assert!((fd / r - k.dw_over_r(r)).abs() < 1e-6 * k.dw_over_r(r).abs().max(1.0));
+            let (w, fw) = k.w_and_dw_over_r(r);
+            assert!((w - k.w(r)).abs() < 1e-15 && (fw - k.dw_over_r(r)).abs() < 1e-15);
         }
         assert_eq!(k.w(2.6), 0.0);
     }

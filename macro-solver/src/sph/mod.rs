@@ -2,6 +2,7 @@
 
 pub mod cells;
 pub mod eos;
+pub mod fickian_shifting;
 pub mod kernel;
 pub mod msph;
 pub mod walls;

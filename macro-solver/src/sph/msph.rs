@@ -28,44 +28,74 @@ fn norm1(m: &Mat3) -> Real {
 }
 
 impl Msph {
+    /// M at query i.
+    #[inline]
+    pub fn system(i: usize, nb: &Neighbours, vol: &[Real]) -> Mat3 {
+        let mut m = Mat3::zeros();
+        for k in nb.range(i) {
+            let v = vol[nb.j[k] as usize];
+            let d = nb.d[k];
+            let psi = Vec3::new(nb.w[k], nb.fw[k] * d.x, nb.fw[k] * d.y) * v;
+            m += psi * Vec3::new(1.0, d.x, d.y).transpose();
+        }
+        m
+    }
+
+    /// M⁻¹, or `None` if M is ill-conditioned (reciprocal condition below [`RCOND_MIN`]).
+    #[inline]
+    pub fn invert(m: &Mat3) -> Option<Mat3> {
+        m.try_inverse().filter(|mi| {
+            let rc = 1.0 / (norm1(m) * norm1(mi));
+            rc.is_finite() && rc >= RCOND_MIN
+        })
+    }
+
     /// Build and invert the systems; returns how many fell back to plain SPH.
     pub fn build(&mut self, nb: &Neighbours, vol: &[Real]) -> usize {
-        let n = nb.len();
-        self.inv.resize(n, None);
+        self.inv.resize(nb.len(), None);
         self.inv
             .par_iter_mut()
             .enumerate()
             .map(|(i, inv)| {
-                let mut m = Mat3::zeros();
-                for k in nb.range(i) {
-                    let v = vol[nb.j[k] as usize];
-                    let d = nb.d[k];
-                    let psi = Vec3::new(nb.w[k], nb.fw[k] * d.x, nb.fw[k] * d.y) * v;
-                    let row = Vec3::new(1.0, d.x, d.y);
-                    m += psi * row.transpose();
-                }
-                *inv = m.try_inverse().filter(|mi| {
-                    let rc = 1.0 / (norm1(&m) * norm1(mi));
-                    rc.is_finite() && rc >= RCOND_MIN
-                });
+                *inv = Self::invert(&Self::system(i, nb, vol));
                 usize::from(inv.is_none())
             })
             .sum()
     }
 
+    /// Σ_j V_j f_j [W_j, ∂x W_j, ∂y W_j] for N fields at query i.
+    #[inline]
+    pub fn gather<const N: usize>(
+        i: usize,
+        nb: &Neighbours,
+        vol: &[Real],
+        fields: &[[Real; N]],
+    ) -> [Vec3; N] {
+        let mut rhs = [Vec3::zeros(); N];
+        for k in nb.range(i) {
+            let j = nb.j[k] as usize;
+            let d = nb.d[k];
+            let psi = Vec3::new(nb.w[k], nb.fw[k] * d.x, nb.fw[k] * d.y) * vol[j];
+            for (r, f) in rhs.iter_mut().zip(fields[j].iter()) {
+                *r += psi * *f;
+            }
+        }
+        rhs
+    }
+
     /// Value and gradient of N fields at every query point. `fields[j]` holds the N
-    /// values at source point j; `own` gives the values at the query point itself when
-    /// the query is a source point (used by the fallback), or `None` for free points.
+    /// values at source point j. When `queries_are_sources`, query i is source point i
+    /// (its own value anchors the fallback gradient); otherwise queries are free points.
     pub fn solve<const N: usize>(
         &self,
         nb: &Neighbours,
         vol: &[Real],
         fields: &[[Real; N]],
-        own: Option<&[[Real; N]]>,
+        queries_are_sources: bool,
         out: &mut [[(Real, Vec2); N]],
     ) {
         out.par_iter_mut().enumerate().for_each(|(i, o)| {
-            *o = self.solve_one(i, nb, vol, fields, own.map(|f| &f[i]));
+            *o = self.solve_one(i, nb, vol, fields, queries_are_sources.then(|| &fields[i]));
         });
     }
 
@@ -80,49 +110,46 @@ impl Msph {
         own: Option<&[Real; N]>,
     ) -> [(Real, Vec2); N] {
         match self.inv[i] {
-            Some(inv) => {
-                let mut rhs = [Vec3::zeros(); N];
-                for k in nb.range(i) {
-                    let j = nb.j[k] as usize;
-                    let v = vol[j];
-                    let d = nb.d[k];
-                    let psi = Vec3::new(nb.w[k], nb.fw[k] * d.x, nb.fw[k] * d.y) * v;
-                    for (r, f) in rhs.iter_mut().zip(fields[j].iter()) {
-                        *r += psi * *f;
-                    }
-                }
-                rhs.map(|r| {
-                    let x = inv * r;
-                    (x.x, Vec2::new(x.y, x.z))
-                })
-            }
-            None => {
-                // Plain SPH: Shepard value, difference-form gradient about it.
-                let mut wsum = 0.0;
-                let mut val = [0.0; N];
-                for k in nb.range(i) {
-                    let j = nb.j[k] as usize;
-                    wsum += vol[j] * nb.w[k];
-                    for (a, f) in val.iter_mut().zip(fields[j].iter()) {
-                        *a += vol[j] * nb.w[k] * f;
-                    }
-                }
-                let centre = match own {
-                    Some(o) => *o,
-                    None => val.map(|a| if wsum > 0.0 { a / wsum } else { 0.0 }),
-                };
-                let mut grad = [Vec2::zeros(); N];
-                for k in nb.range(i) {
-                    let j = nb.j[k] as usize;
-                    let g = nb.d[k] * (nb.fw[k] * vol[j]);
-                    for ((gr, f), c) in grad.iter_mut().zip(fields[j].iter()).zip(centre.iter()) {
-                        // ∇_q W(x_j − x_q) = −g: Σ V (f_j − f_q) ∇_q W.
-                        *gr -= g * (f - c);
-                    }
-                }
-                std::array::from_fn(|a| (centre[a], grad[a]))
+            Some(inv) => Self::gather(i, nb, vol, fields).map(|r| {
+                let x = inv * r;
+                (x.x, Vec2::new(x.y, x.z))
+            }),
+            None => Self::fallback(i, nb, vol, fields, own),
+        }
+    }
+
+    /// Plain SPH where M is ill-conditioned: Shepard value (or the query's own value),
+    /// difference-form gradient about it.
+    pub fn fallback<const N: usize>(
+        i: usize,
+        nb: &Neighbours,
+        vol: &[Real],
+        fields: &[[Real; N]],
+        own: Option<&[Real; N]>,
+    ) -> [(Real, Vec2); N] {
+        let mut wsum = 0.0;
+        let mut val = [0.0; N];
+        for k in nb.range(i) {
+            let j = nb.j[k] as usize;
+            wsum += vol[j] * nb.w[k];
+            for (a, f) in val.iter_mut().zip(fields[j].iter()) {
+                *a += vol[j] * nb.w[k] * f;
             }
         }
+        let centre = match own {
+            Some(o) => *o,
+            None => val.map(|a| if wsum > 0.0 { a / wsum } else { 0.0 }),
+        };
+        let mut grad = [Vec2::zeros(); N];
+        for k in nb.range(i) {
+            let j = nb.j[k] as usize;
+            let g = nb.d[k] * (nb.fw[k] * vol[j]);
+            for ((gr, f), c) in grad.iter_mut().zip(fields[j].iter()).zip(centre.iter()) {
+                // ∇_q W(x_j − x_q) = −g: Σ V (f_j − f_q) ∇_q W.
+                *gr -= g * (f - c);
+            }
+        }
+        std::array::from_fn(|a| (centre[a], grad[a]))
     }
 }
 
@@ -159,7 +186,7 @@ mod tests {
         let f = |p: Vec2| 2.0 + 3.0 * p.x - 0.5 * p.y;
         let fields: Vec<[Real; 1]> = pts.iter().map(|p| [f(*p)]).collect();
         let mut out = vec![[(0.0, Vec2::zeros())]; 2];
-        m.solve(&nb, &vol, &fields, None, &mut out);
+        m.solve(&nb, &vol, &fields, false, &mut out);
         for (q, o) in queries.iter().zip(&out) {
             assert!(
                 (o[0].0 - f(*q)).abs() < 1e-10,

@@ -15,44 +15,25 @@
 //! shifting always pushes rows a little; with C = 0.1 the density fluctuation stays
 //! ~2e-3, with a fixed amplitude of 1e-2 spacings per step it reached 3e-2.
 
-use super::cells::Neighbours;
+use super::cells::PairSums;
 use micro_pool::math::{Real, Vec2};
-use rayon::prelude::*;
 
 /// Largest shift per step, in particle spacings.
 pub const MAX_SHIFT: Real = 0.2;
 
-/// Shift vectors of every query particle; `alpha` = U_max Δt.
-pub fn shifts(eps: Real, alpha: Real, spacing: Real, nb: &Neighbours, out: &mut [Vec2]) {
-    out.par_iter_mut().enumerate().for_each(|(i, o)| {
-        let (mut n, mut rsum) = (0usize, 0.0);
-        for k in nb.range(i) {
-            let r = nb.d[k].norm();
-            if r > 0.0 {
-                n += 1;
-                rsum += r;
-            }
-        }
-        if n == 0 {
-            *o = Vec2::zeros();
-            return;
-        }
-        let rbar = rsum / n as Real;
-        let mut acc = Vec2::zeros();
-        for k in nb.range(i) {
-            let d = nb.d[k];
-            let r2 = d.norm_squared();
-            if r2 > 0.0 {
-                // n_ij = −d/r, weight (r̄/r)²: −d r̄² / r³.
-                acc -= d * (rbar * rbar / (r2 * r2.sqrt()));
-            }
-        }
-        let mut dx = acc * (eps * alpha);
-        let cap = MAX_SHIFT * spacing;
-        let len = dx.norm();
-        if len > cap {
-            dx *= cap / len;
-        }
-        *o = dx;
-    });
+/// Shift of one particle from its neighbour sums; `alpha` = U_max Δt.
+#[inline]
+pub fn shift(eps: Real, alpha: Real, spacing: Real, sums: &PairSums) -> Vec2 {
+    if sums.n == 0 {
+        return Vec2::zeros();
+    }
+    let rbar = sums.r / sums.n as Real;
+    // R = Σ (r̄/r)² n_ij = r̄² Σ −d/r³.
+    let mut dx = sums.push * (rbar * rbar * eps * alpha);
+    let cap = MAX_SHIFT * spacing;
+    let len = dx.norm();
+    if len > cap {
+        dx *= cap / len;
+    }
+    dx
 }

@@ -1,0 +1,72 @@
+//! Config tests as data: every file in configs/bad carries, on its first line, the
+//! error `mss check` must give for it (`# error: <text>`); every config in configs/
+//! must pass `mss check`.
+
+use std::path::Path;
+use std::process::Command;
+
+fn configs_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs")
+}
+
+fn check(path: &Path) -> (bool, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_mss"))
+        .arg("check")
+        .arg(path)
+        .output()
+        .expect("run mss check");
+    (
+        out.status.success(),
+        String::from_utf8_lossy(&out.stderr).to_string(),
+    )
+}
+
+#[test]
+fn bad_configs_give_their_errors() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(configs_dir().join("bad")).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|e| e != "toml") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&path).unwrap();
+        let expected = text
+            .lines()
+            .next()
+            .and_then(|l| l.strip_prefix("# error: "))
+            .unwrap_or_else(|| {
+                panic!(
+                    "{}: first line must be `# error: <expected text>`",
+                    path.display()
+                )
+            });
+        let (ok, stderr) = check(&path);
+        assert!(!ok, "{} was accepted", path.display());
+        assert!(
+            stderr.contains(expected),
+            "{}: expected an error containing\n  {expected}\ngot\n  {stderr}",
+            path.display()
+        );
+        // Every error names the file.
+        assert!(
+            stderr.contains(path.file_name().unwrap().to_str().unwrap()),
+            "{stderr}"
+        );
+        n += 1;
+    }
+    assert!(n >= 10, "only {n} bad configs");
+}
+
+#[test]
+fn shipped_configs_are_valid() {
+    let mut n = 0;
+    for entry in std::fs::read_dir(configs_dir()).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_some_and(|e| e == "toml") {
+            let (ok, stderr) = check(&path);
+            assert!(ok, "{}: {stderr}", path.display());
+            n += 1;
+        }
+    }
+    assert!(n >= 3);
+}

@@ -1,0 +1,103 @@
+//! SPEC §6 rungs 1 and 2: the SPH solver against analytic start-up solutions, run through
+//! the real `mss` binary on the configs a user runs.
+
+use mss_tests::{mss, scratch, summary};
+use std::time::Duration;
+
+const WATCHDOG: Duration = Duration::from_secs(600);
+
+fn run(config: &str, name: &str) -> serde_json::Value {
+    let dir = scratch(name);
+    let out = mss(
+        &[
+            "run",
+            config,
+            "--out",
+            dir.to_str().unwrap(),
+            "--no-progress",
+        ],
+        WATCHDOG,
+    );
+    assert!(
+        out.status.success(),
+        "mss run {config} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    summary(&dir)
+}
+
+/// Rung 1: Newtonian start-up between walls (H = 10 spacings, 200 fluid particles),
+/// transient and steady, against the series solution.
+/// Tolerance: l2 < 0.02 (the target). At this resolution the error is a
+/// discretisation error (0.0063 measured; it falls with resolution, README table);
+/// there is no noise to allow for, the run is deterministic.
+/// Density fluctuation < 1 %: Mach 0.02 gives ~Ma² = 4e-4 (3.2e-4 measured).
+#[test]
+fn newtonian_poiseuille_startup() {
+    let s = run("configs/poiseuille-newtonian.toml", "val-newtonian");
+    assert_eq!(s["analytic_case"], "poiseuille-startup");
+    assert_eq!(s["model"], "newtonian");
+    let l2 = s["l2_error"].as_f64().unwrap();
+    assert!(l2 < 0.02, "l2 error {l2}");
+    let l2_end = s["l2_error_final"].as_f64().unwrap();
+    assert!(l2_end < 0.02, "steady l2 error {l2_end}");
+    let d = s["density_fluctuation_max"].as_f64().unwrap();
+    assert!(d < 0.01, "density fluctuation {d}");
+}
+
+/// Rung 2: Oldroyd-B start-up (β = 1/9, E = 1) against Waters & King (1970).
+/// Tolerances: l2 < 0.05 and overshoot peak time and height within 5 % (the issue's
+/// targets; measured 0.0082, 0.23 % and 1.35 % at this resolution). Density < 1 %.
+#[test]
+fn oldroyd_b_waters_king() {
+    let s = run("configs/poiseuille-oldroyd-b.toml", "val-wk");
+    assert_eq!(s["analytic_case"], "waters-king");
+    let l2 = s["l2_error"].as_f64().unwrap();
+    assert!(l2 < 0.05, "l2 error {l2}");
+    let o = &s["overshoot"];
+    let (te, ve) = (
+        o["time_error"].as_f64().unwrap(),
+        o["value_error"].as_f64().unwrap(),
+    );
+    assert!(
+        te < 0.05 && ve < 0.05,
+        "overshoot errors: time {te}, height {ve}"
+    );
+    // The overshoot is real: the peak exceeds the steady value clearly.
+    let peak = o["peak_value"].as_f64().unwrap();
+    let steady = s["steady_max_exact"].as_f64().unwrap();
+    assert!(peak > 1.3 * steady, "peak {peak} vs steady {steady}");
+    let d = s["density_fluctuation_max"].as_f64().unwrap();
+    assert!(d < 0.01, "density fluctuation {d}");
+}
+
+/// The built-in default scene runs with no config and shows the overshoot.
+#[test]
+fn default_scene_runs() {
+    let dir = scratch("default-scene");
+    let out = mss(
+        &["run", "--out", dir.to_str().unwrap(), "--no-progress"],
+        WATCHDOG,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = summary(&dir);
+    assert_eq!(s["scene"], "quickstart");
+    assert!(s["overshoot"]["value_error"].as_f64().unwrap() < 0.05);
+    for f in [
+        "config.toml",
+        "run.log",
+        "profiles.csv",
+        "centreline.csv",
+        "fluid.pvd",
+        "walls.vtu",
+        "fluid_00000.vtu",
+    ] {
+        assert!(dir.join(f).exists(), "{f} missing");
+    }
+    let pvd = std::fs::read_to_string(dir.join("fluid.pvd")).unwrap();
+    assert!(pvd.matches("<DataSet").count() >= 30);
+}
