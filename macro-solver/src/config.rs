@@ -84,12 +84,18 @@ fn default_seed() -> u64 {
 #[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub struct GeometryConfig {
-    /// `channel`: straight periodic channel between two walls.
+    /// `channel` or `contraction`.
     pub kind: GeometryKind,
     /// Periodic length Lx (b).
     pub length: Real,
-    /// Channel width 2H between the walls (b).
+    /// Channel width 2H between the walls (b) (the wide sections of a contraction).
     pub width: Real,
+    /// Contraction: length of the narrow section lx (b), centred on x = 0.
+    #[serde(default = "narrow_length")]
+    pub narrow_length: Real,
+    /// Contraction: width of the narrow section ly (b), centred on y = 0.
+    #[serde(default = "narrow_width")]
+    pub narrow_width: Real,
     /// Resolution r: the particle spacing is b/r (SPEC §1).
     #[serde(default = "one_u32")]
     pub resolution: u32,
@@ -99,12 +105,23 @@ fn one_u32() -> u32 {
     1
 }
 
+fn narrow_length() -> Real {
+    28.0
+}
+
+fn narrow_width() -> Real {
+    14.0
+}
+
 /// Kinds of geometry.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum GeometryKind {
     /// Straight channel, periodic in x, walls at y = ±width/2.
     Channel,
+    /// Periodic contraction–expansion channel (SPEC §2): walls at y = ±width/2 for
+    /// abs(x) ≥ narrow-length/2 and at y = ±narrow-width/2 for abs(x) < narrow-length/2.
+    Contraction,
 }
 
 /// Dimensionless groups of SPEC §1 and the body force.
@@ -136,6 +153,8 @@ pub struct SphConfig {
     pub shifting: Real,
     /// How wall particles get their velocity from the mirror point.
     pub wall_velocity: WallVelocity,
+    /// Operator for the Newtonian (dissipative) part of the stress in the momentum equation.
+    pub viscous: ViscousOperator,
     /// Stop when |ρ − 1| of any particle exceeds this, in (0, 0.5].
     pub max_density_deviation: Real,
 }
@@ -148,9 +167,20 @@ impl Default for SphConfig {
             shifting_law: ShiftingLaw::Fickian,
             shifting: 2.0,
             wall_velocity: WallVelocity::Msph,
+            viscous: ViscousOperator::Morris,
             max_density_deviation: 0.05,
         }
     }
+}
+
+/// Discretisations of ∇·(C2 (κ + κᵀ)).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ViscousOperator {
+    /// Morris et al. (1997) Laplacian plus the MSPH ∇(∇·v) term.
+    Morris,
+    /// MSPH divergence of the MSPH stress (the paper's literal scheme).
+    Msph,
 }
 
 /// Particle shifting laws.
@@ -189,13 +219,50 @@ pub struct TimeConfig {
     pub allow_unstable: bool,
 }
 
-/// Comparison with analytic solutions.
-#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+/// Comparison with analytic solutions, time averages, lines and probes.
+#[derive(Debug, Clone, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case", deny_unknown_fields)]
 pub struct AnalysisConfig {
     /// Which analytic solution applies, if any.
     #[serde(default)]
     pub analytic: AnalyticCase,
+    /// Start of the time-average window (τe); no averages without it.
+    #[serde(default)]
+    pub average_from: Option<Real>,
+    /// End of the time-average window (τe); default: the end of the run.
+    #[serde(default)]
+    pub average_to: Option<Real>,
+    /// Interval between samples inside the window (τe); default: time.output-interval.
+    #[serde(default)]
+    pub sample_interval: Option<Real>,
+    /// y of the line samples (b); default: 0, and for a contraction also −0.5 and
+    /// −(narrow-width/2 − 0.5) (the paper's y = 0, −0.5b, −6.5b).
+    #[serde(default)]
+    pub lines: Option<Vec<Real>>,
+    /// Probe points [x, y] (b); default: the paper's eight points for a contraction.
+    #[serde(default)]
+    pub probes: Option<Vec<[Real; 2]>>,
+    /// Edge of the square probe box (b), clipped to the fluid.
+    #[serde(default = "probe_size")]
+    pub probe_size: Real,
+}
+
+fn probe_size() -> Real {
+    2.0
+}
+
+impl Default for AnalysisConfig {
+    fn default() -> Self {
+        AnalysisConfig {
+            analytic: AnalyticCase::None,
+            average_from: None,
+            average_to: None,
+            sample_interval: None,
+            lines: None,
+            probes: None,
+            probe_size: probe_size(),
+        }
+    }
 }
 
 /// Analytic solutions the solver can compare with.
@@ -337,6 +404,44 @@ impl Config {
                 ));
             }
         }
+        if g.kind == GeometryKind::Contraction {
+            pos("geometry.narrow-length", g.narrow_length)?;
+            pos("geometry.narrow-width", g.narrow_width)?;
+            if g.narrow_length >= g.length {
+                return Err(range(
+                    "geometry.narrow-length",
+                    format!("{}", g.narrow_length),
+                    "must be shorter than geometry.length",
+                ));
+            }
+            if g.narrow_width >= g.width {
+                return Err(range(
+                    "geometry.narrow-width",
+                    format!("{}", g.narrow_width),
+                    "must be narrower than geometry.width",
+                ));
+            }
+            for (key, v) in [
+                ("geometry.narrow-length", 0.5 * (g.length - g.narrow_length)),
+                ("geometry.narrow-width", 0.5 * (g.width - g.narrow_width)),
+            ] {
+                let cells = v / spacing;
+                if (cells - cells.round()).abs() > 1e-9 {
+                    return Err(range(
+                        key,
+                        format!(
+                            "{}",
+                            if key.ends_with("length") {
+                                g.narrow_length
+                            } else {
+                                g.narrow_width
+                            }
+                        ),
+                        "must leave a whole number of particle spacings to each side",
+                    ));
+                }
+            }
+        }
         let p = &raw.physics;
         pos("physics.c1", p.c1)?;
         pos("physics.c3", p.c3)?;
@@ -430,6 +535,54 @@ impl Config {
                 "must be at least one time step",
             ));
         }
+        let a = &raw.analysis;
+        if let Some(f) = a.average_from {
+            if !(f >= 0.0 && f < t.end) {
+                return Err(range(
+                    "analysis.average-from",
+                    format!("{f}"),
+                    "must lie in [0, time.end)",
+                ));
+            }
+            if let Some(to) = a.average_to
+                && !(to > f && to <= t.end + 1e-9)
+            {
+                return Err(range(
+                    "analysis.average-to",
+                    format!("{to}"),
+                    "must lie in (average-from, time.end]",
+                ));
+            }
+        }
+        if let Some(si) = a.sample_interval
+            && (si.is_nan() || si < dt)
+        {
+            return Err(range(
+                "analysis.sample-interval",
+                format!("{si}"),
+                "must be at least one time step",
+            ));
+        }
+        pos("analysis.probe-size", a.probe_size)?;
+        let half_w = 0.5 * raw.geometry.width;
+        for y in a.lines.iter().flatten() {
+            if y.is_nan() || y.abs() >= half_w {
+                return Err(range(
+                    "analysis.lines",
+                    format!("{y}"),
+                    "every line must lie inside the channel, abs(y) < width/2",
+                ));
+            }
+        }
+        for p in a.probes.iter().flatten() {
+            if !(p[0].abs() <= 0.5 * raw.geometry.length && p[1].abs() <= half_w) {
+                return Err(range(
+                    "analysis.probes",
+                    format!("{p:?}"),
+                    "every probe must lie in the box abs(x) ≤ length/2, abs(y) ≤ width/2",
+                ));
+            }
+        }
         match raw.analysis.analytic {
             AnalyticCase::None => {}
             AnalyticCase::PoiseuilleStartup => {
@@ -450,6 +603,14 @@ impl Config {
                     ));
                 }
             }
+        }
+        if raw.analysis.analytic != AnalyticCase::None && raw.geometry.kind != GeometryKind::Channel
+        {
+            return Err(range(
+                "analysis.analytic",
+                format!("\"{}\"", raw.analysis.analytic.name()),
+                "needs geometry.kind = \"channel\"",
+            ));
         }
         if raw.analysis.analytic != AnalyticCase::None && (raw.physics.force[1] != 0.0) {
             return Err(range(
@@ -509,6 +670,52 @@ impl Config {
     /// Default output directory for this scene.
     pub fn default_out_dir(&self) -> PathBuf {
         PathBuf::from("runs").join(&self.raw.name)
+    }
+
+    /// y of the line samples.
+    pub fn lines(&self) -> Vec<Real> {
+        let g = &self.raw.geometry;
+        self.raw
+            .analysis
+            .lines
+            .clone()
+            .unwrap_or_else(|| match g.kind {
+                GeometryKind::Channel => vec![0.0],
+                GeometryKind::Contraction => vec![0.0, -0.5, -(0.5 * g.narrow_width - 0.5)],
+            })
+    }
+
+    /// Probe points.
+    pub fn probes(&self) -> Vec<[Real; 2]> {
+        let g = &self.raw.geometry;
+        self.raw
+            .analysis
+            .probes
+            .clone()
+            .unwrap_or_else(|| match g.kind {
+                GeometryKind::Channel => Vec::new(),
+                // The paper's points (Sato et al. 2019, Fig. 12), scaled with the geometry.
+                GeometryKind::Contraction => {
+                    let (l, n) = (0.5 * g.narrow_length, 0.5 * g.narrow_width);
+                    vec![
+                        [-30.0 / 14.0 * l, 0.0],
+                        [-15.0 / 14.0 * l, 0.0],
+                        [0.0, 0.0],
+                        [15.0 / 14.0 * l, 0.0],
+                        [-l, -n],
+                        [0.0, -n],
+                        [l, -n],
+                        [20.0 / 14.0 * l, -n],
+                    ]
+                }
+            })
+    }
+
+    /// The averaging window, if any.
+    pub fn window(&self) -> Option<(Real, Real)> {
+        let a = &self.raw.analysis;
+        a.average_from
+            .map(|f| (f, a.average_to.unwrap_or(self.raw.time.end)))
     }
 
     /// The viscosity the explicit viscous limit sees (η0 units).

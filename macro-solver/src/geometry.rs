@@ -61,6 +61,34 @@ impl Geometry {
         Geometry::from_region(lx, (-h, h), region, spacing, support)
     }
 
+    /// The periodic 4:1:4 contraction–expansion channel (SPEC §2): walls at y = ±width/2
+    /// for |x| ≥ lx/2 and at y = ±ly/2 for |x| < lx/2, x periodic over `length`.
+    pub fn contraction(
+        length: Real,
+        width: Real,
+        lx: Real,
+        ly: Real,
+        spacing: Real,
+        support: Real,
+    ) -> Geometry {
+        let (h, hn, l, ln) = (0.5 * width, 0.5 * ly, 0.5 * length, 0.5 * lx);
+        let region = vec![
+            Rect {
+                min: Vec2::new(-l, -h),
+                max: Vec2::new(-ln, h),
+            },
+            Rect {
+                min: Vec2::new(-ln, -hn),
+                max: Vec2::new(ln, hn),
+            },
+            Rect {
+                min: Vec2::new(ln, -h),
+                max: Vec2::new(l, h),
+            },
+        ];
+        Geometry::from_region(length, (-h, h), region, spacing, support)
+    }
+
     /// Lattice-fill a fluid region bounded in y by `y_walls` (the outer walls).
     pub fn from_region(
         lx: Real,
@@ -163,6 +191,50 @@ mod tests {
             assert!((w.y + m.y - 2.0 * wall_y).abs() < 1e-12);
             assert!(m.y.abs() < 10.0);
         }
+    }
+
+    /// The paper's scene: exactly 3304 fluid particles, mirror-symmetric about both axes,
+    /// every mirror point inside the fluid, including at the re-entrant and salient corners.
+    #[test]
+    fn contraction_has_the_papers_particles_and_sound_mirrors() {
+        let g = Geometry::contraction(80.0, 56.0, 28.0, 14.0, 1.0, 2.6);
+        assert_eq!(g.fluid.len(), 3304);
+        let has = |set: &[Vec2], p: Vec2| set.iter().any(|q| (q - p).norm() < 1e-9);
+        for p in &g.fluid {
+            assert!(has(&g.fluid, Vec2::new(-p.x, p.y)) && has(&g.fluid, Vec2::new(p.x, -p.y)));
+        }
+        for p in &g.wall {
+            assert!(has(&g.wall, Vec2::new(-p.x, p.y)) && has(&g.wall, Vec2::new(p.x, -p.y)));
+        }
+        for (w, m) in g.wall.iter().zip(&g.mirror) {
+            assert!(
+                g.fluid_region.iter().any(|r| r.contains(*m)),
+                "mirror {m} of wall particle {w} is not in the fluid"
+            );
+            assert!(
+                !g.fluid_region.iter().any(|r| r.contains(*w)),
+                "wall particle {w} in the fluid"
+            );
+        }
+        // Salient corner (−14, 28): the diagonal wall particle mirrors through the corner.
+        let i = g
+            .wall
+            .iter()
+            .position(|w| (w - Vec2::new(-13.5, 28.5)).norm() < 1e-9)
+            .unwrap();
+        assert!((g.mirror[i] - Vec2::new(-14.5, 27.5)).norm() < 1e-9);
+        // Re-entrant corner (−14, 7): wall particles inside the block's corner mirror across a face.
+        let i = g
+            .wall
+            .iter()
+            .position(|w| (w - Vec2::new(-13.5, 7.5)).norm() < 1e-9)
+            .unwrap();
+        let m = g.mirror[i];
+        assert!(
+            (m - Vec2::new(-14.5, 7.5)).norm() < 1e-9 || (m - Vec2::new(-13.5, 6.5)).norm() < 1e-9
+        );
+        // Deep inside the block there are no wall particles (beyond one support).
+        assert!(!has(&g.wall, Vec2::new(0.5, 20.5)));
     }
 
     #[test]

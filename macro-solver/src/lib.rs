@@ -2,6 +2,7 @@
 //! (SPEC §2), coupled to micro models through [`coupling::Coupling`].
 #![warn(missing_docs)]
 
+pub mod analysis;
 pub mod analytic;
 pub mod bench;
 pub mod config;

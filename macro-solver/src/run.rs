@@ -15,8 +15,8 @@ use crate::output::summary::{Overshoot, Provenance, Summary};
 use crate::output::vtk::{Field, Series, write_vtu};
 use crate::solver::{Params, Solver};
 use anyhow::Context;
-use micro_pool::ModelParams;
 use micro_pool::math::Real;
+use micro_pool::{Diagnostics, ModelKind, ModelParams};
 use std::io::{IsTerminal, Write};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -55,6 +55,14 @@ pub fn geometry(cfg: &Config) -> Geometry {
     let g = &cfg.raw.geometry;
     match g.kind {
         GeometryKind::Channel => Geometry::channel(g.length, g.width, cfg.spacing, 2.0 * cfg.h),
+        GeometryKind::Contraction => Geometry::contraction(
+            g.length,
+            g.width,
+            g.narrow_length,
+            g.narrow_width,
+            cfg.spacing,
+            2.0 * cfg.h,
+        ),
     }
 }
 
@@ -127,7 +135,7 @@ fn centreline_mean(solver: &Solver) -> (Real, Real) {
     }
 }
 
-fn fields(solver: &Solver) -> Vec<Field> {
+fn fields(solver: &Solver, d: &crate::analysis::Derived, micro: bool) -> Vec<Field> {
     let eta = solver.eta0_p;
     let c2 = solver.params.c2;
     let scale = if eta > 0.0 { (1.0 - c2) / eta } else { 0.0 };
@@ -168,7 +176,50 @@ fn fields(solver: &Solver) -> Vec<Field> {
                 })
                 .collect(),
         ),
+        Field::Scalar("p_tot", d.f.iter().map(|f| f[3]).collect()),
+        Field::Scalar("wi_s", d.f.iter().map(|f| f[8]).collect()),
+        Field::Scalar("wi_e", d.f.iter().map(|f| f[9]).collect()),
+        Field::Scalar(
+            "psd",
+            solver
+                .sigma
+                .iter()
+                .map(|s| crate::analysis::principal(s).0)
+                .collect(),
+        ),
+        Field::Vector(
+            "psd_direction",
+            solver
+                .sigma
+                .iter()
+                .map(|s| {
+                    let a = crate::analysis::principal(s).1.to_radians();
+                    [a.cos(), a.sin(), 0.0]
+                })
+                .collect(),
+        ),
     ]
+    .into_iter()
+    .chain(
+        micro
+            .then(|| {
+                let orient: Vec<(Real, Real)> = d
+                    .f
+                    .iter()
+                    .map(|f| {
+                        crate::analysis::orientation(&[f[11], f[12], f[13], f[14], f[15], f[16]])
+                    })
+                    .collect();
+                [
+                    Field::Scalar("z_mean", d.f.iter().map(|f| f[10]).collect()),
+                    Field::Scalar("lambda_max", orient.iter().map(|o| o.0).collect()),
+                    Field::Scalar("theta", orient.iter().map(|o| o.1).collect()),
+                ]
+            })
+            .into_iter()
+            .flatten(),
+    )
+    .collect()
 }
 
 struct Progress {
@@ -254,14 +305,27 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
 
     let mut prof = std::io::BufWriter::new(std::fs::File::create(out.join("profiles.csv"))?);
     writeln!(prof, "{}", profiles::HEADER)?;
+    let mut line = std::io::BufWriter::new(std::fs::File::create(out.join("line_y0.csv"))?);
+    writeln!(line, "{}", profiles::LINE_HEADER)?;
+    let mut last_line = Vec::new();
     let mut series = Series::new(out, "fluid");
     let (mut l2_num, mut l2_den) = (0.0, 0.0);
     let mut l2_final = None;
+    let force_x = cfg.raw.physics.force[0];
+    let line_pts = profiles::line_points(0.0, cfg.raw.geometry.length, cfg.spacing);
+    // Orientation and Z̄ fields where the model has a conformation (every model but Newtonian).
+    let micro = cfg.raw.model.kind() != ModelKind::Newtonian;
+    let mut diag = vec![Diagnostics::default(); nf];
     let mut write_output = |solver: &Solver,
+                            d: &crate::analysis::Derived,
                             prof: &mut std::io::BufWriter<std::fs::File>,
                             series: &mut Series|
      -> anyhow::Result<()> {
         let t = solver.time;
+        let lb = profiles::line_bins(&line_pts, &solver.sample(&line_pts), force_x);
+        profiles::write_line(&mut line, t, &lb)?;
+        line.flush()?;
+        last_line = lb;
         let bins = profiles::bin(
             half,
             solver.geom.spacing,
@@ -285,15 +349,25 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
             l2_den += den;
             l2_final = Some((num / den).sqrt());
         }
-        series.write(t, &solver.x, fields(solver))
+        series.write(t, &solver.x, fields(solver, d, micro))
     };
-    write_output(&solver, &mut prof, &mut series)?;
+    coupling.diagnostics(&mut diag)?;
+    let derived = crate::analysis::derive(&solver, &diag, tau_d, force_x);
+    write_output(&solver, &derived, &mut prof, &mut series)?;
 
     let steps = cfg.steps();
+    let mut analysis = cfg.window().map(|w| {
+        let interval = cfg
+            .raw
+            .analysis
+            .sample_interval
+            .unwrap_or(cfg.raw.time.output_interval);
+        crate::analysis::Analysis::new(cfg, w, interval)
+    });
     let interval = cfg.raw.time.output_interval;
     let mut next_out = interval;
     let every = (steps / 2000).max(1);
-    let mut centre: Vec<(Real, Real, Real)> = vec![(0.0, 0.0, 0.5 * cfg.spacing)];
+    let mut centre: Vec<(Real, Real, Real, Real)> = vec![(0.0, 0.0, 0.5 * cfg.spacing, 0.0)];
     let (mut dmax, mut dsq, mut fallbacks) = (0.0 as Real, 0.0, 0u64);
     let mut progress = Progress::new(steps, show_bar);
     let start = Instant::now();
@@ -312,13 +386,24 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         fallbacks += info.fallbacks as u64;
         if solver.step.is_multiple_of(every) || solver.step == steps {
             let (v, y) = centreline_mean(&solver);
-            centre.push((solver.time, v, y));
+            let q =
+                profiles::flow_rate((0..nf).map(|i| solver.volume(i)), &solver.v, solver.geom.lx);
+            centre.push((solver.time, v, y, q));
         }
         if solver.time >= next_out - 0.5 * cfg.dt || solver.step == steps {
-            write_output(&solver, &mut prof, &mut series)?;
+            coupling.diagnostics(&mut diag)?;
+            let derived = crate::analysis::derive(&solver, &diag, tau_d, force_x);
+            write_output(&solver, &derived, &mut prof, &mut series)?;
             while next_out <= solver.time + 0.5 * cfg.dt {
                 next_out += interval;
             }
+        }
+        if let Some(a) = analysis.as_mut().filter(|a| a.due(solver.time, cfg.dt)) {
+            coupling.diagnostics(&mut diag)?;
+            let derived = crate::analysis::derive(&solver, &diag, tau_d, force_x);
+            let q =
+                profiles::flow_rate((0..nf).map(|i| solver.volume(i)), &solver.v, solver.geom.lx);
+            a.sample(&solver, &derived, q);
         }
         progress.update(solver.step, solver.time, &mut log);
     }
@@ -329,12 +414,12 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     // Centreline series and overshoot.
     let y_c = centre.iter().skip(1).map(|c| c.2).sum::<Real>() / (centre.len() - 1).max(1) as Real;
     let mut cl = std::io::BufWriter::new(std::fs::File::create(out.join("centreline.csv"))?);
-    writeln!(cl, "time,vx,vx_exact")?;
-    for &(t, v, _) in &centre {
+    writeln!(cl, "time,vx,vx_exact,flow_rate")?;
+    for &(t, v, _, q) in &centre {
         let ex = exact
             .map(|e| format!("{:.9e}", e.velocity(&[y_c], t)[0]))
             .unwrap_or_default();
-        writeln!(cl, "{t:.9e},{v:.9e},{ex}")?;
+        writeln!(cl, "{t:.9e},{v:.9e},{ex},{q:.9e}")?;
     }
     cl.flush()?;
     let overshoot = exact.and_then(|e| {
@@ -350,6 +435,13 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         })
     });
 
+    let (probes, flow_avg, samples) = match &analysis {
+        Some(a) => {
+            let t = a.write(out)?;
+            (t, Some(crate::analysis::mean_se(&a.flow)), a.samples)
+        }
+        None => (Vec::new(), None, 0),
+    };
     let summary = Summary {
         scene: cfg.name().to_string(),
         model: coupling.model().to_string(),
@@ -371,6 +463,16 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         l2_error: exact.map(|_| (l2_num / l2_den).sqrt()),
         l2_error_final: l2_final,
         steady_max_exact: exact.map(|e| e.steady_max()),
+        flow_rate: centre.last().map(|c| c.3).unwrap_or(0.0),
+        flow_rate_avg: flow_avg,
+        average_window: cfg.window(),
+        average_samples: samples,
+        probes,
+        centreline_max: last_line
+            .iter()
+            .map(|b| b.vx)
+            .fold(Real::NEG_INFINITY, Real::max),
+        centreline_asymmetry: profiles::asymmetry(&last_line),
         overshoot,
         provenance: Provenance::of(cfg),
     };
@@ -393,7 +495,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
 
 /// First maximum of a sampled series that stays a maximum over the next few samples
 /// (robust to step-to-step noise), refined by a parabola through its neighbours.
-fn first_peak(series: &[(Real, Real, Real)]) -> Option<(Real, Real)> {
+fn first_peak(series: &[(Real, Real, Real, Real)]) -> Option<(Real, Real)> {
     let w = 8;
     let n = series.len();
     let i = (1..n.saturating_sub(w)).find(|&i| {

@@ -10,13 +10,13 @@
 //! (continuity would accumulate round-off and shifting errors over 10⁵ steps) and the
 //! walls fill every support, so it has no free-surface deficit here.
 
-use crate::config::{Config, ShiftingLaw, WallVelocity};
+use crate::config::{Config, ShiftingLaw, ViscousOperator, WallVelocity};
 use crate::coupling::{Coupling, CouplingError};
 use crate::geometry::{Geometry, wrap};
 use crate::sph::cells::{CellList, Neighbours};
 use crate::sph::kernel::Wendland;
 use crate::sph::msph::Msph;
-use crate::sph::{eos, fickian_shifting, walls, xsph, xu_shifting};
+use crate::sph::{eos, fickian_shifting, morris, walls, xsph, xu_shifting};
 use micro_pool::StepCtx;
 use micro_pool::math::{Mat3, Real, Vec2};
 use rayon::prelude::*;
@@ -84,6 +84,21 @@ pub enum SolverError {
     },
 }
 
+/// Fields interpolated at a free point.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Sample {
+    /// Σ_j V_j W: about 1 in the bulk, smaller near walls, 0 outside the fluid.
+    pub weight: Real,
+    /// Velocity.
+    pub v: Vec2,
+    /// Pressure P(d).
+    pub p: Real,
+    /// Density.
+    pub rho: Real,
+    /// Total deviatoric stress (xx, xy, yy).
+    pub sigma: [Real; 3],
+}
+
 /// Per-step figures the run loop records.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StepInfo {
@@ -116,6 +131,8 @@ pub struct Params {
     pub h: Real,
     /// Wall velocity interpolation.
     pub wall_velocity: WallVelocity,
+    /// Viscous operator.
+    pub viscous: ViscousOperator,
     /// Density bound.
     pub max_density_deviation: Real,
     /// Time step.
@@ -138,6 +155,7 @@ impl Params {
             shifting: r.sph.shifting,
             h: c.h,
             wall_velocity: r.sph.wall_velocity,
+            viscous: r.sph.viscous,
             max_density_deviation: r.sph.max_density_deviation,
             dt: c.dt,
             seed: r.seed,
@@ -190,6 +208,8 @@ pub struct Solver {
     grad_t: Vec<[(Real, Vec2); 3]>,
     xsph_dv: Vec<Vec2>,
     shift: Vec<Vec2>,
+    lap: Vec<Vec2>,
+    lap_norm: Vec<Real>,
 }
 
 impl Solver {
@@ -237,6 +257,8 @@ impl Solver {
             grad_t: vec![[(0.0, Vec2::zeros()); 3]; nf],
             xsph_dv: vec![Vec2::zeros(); nf],
             shift: vec![Vec2::zeros(); nf],
+            lap: vec![Vec2::zeros(); nf],
+            lap_norm: vec![1.0; nf],
             geom,
         }
     }
@@ -328,9 +350,11 @@ impl Solver {
             .zip(self.kappa.par_iter_mut())
             .zip(self.xsph_dv.par_iter_mut())
             .zip(self.shift.par_iter_mut())
+            .zip(self.lap_norm.par_iter_mut())
             .enumerate()
-            .map(|(i, (((inv, kap), xs), sh))| {
+            .map(|(i, ((((inv, kap), xs), sh), ln))| {
                 let m = Msph::system(i, nb, vol);
+                *ln = morris::normalisation(m[(1, 1)] + m[(2, 2)]);
                 let rhs = Msph::gather(i, nb, vol, vel);
                 *inv = Msph::invert(&m);
                 let g = match *inv {
@@ -383,7 +407,16 @@ impl Solver {
                     scale * 0.5 * (sp[(0, 1)] + sp[(1, 0)]) + prm.c2 * (k[(0, 1)] + k[(1, 0)]),
                     scale * sp[(1, 1)] + prm.c2 * 2.0 * k[(1, 1)],
                 ];
-                *t = [s[0] - pr[i], s[1], s[2] - pr[i]];
+                *t = match prm.viscous {
+                    ViscousOperator::Msph => [s[0] - pr[i], s[1], s[2] - pr[i]],
+                    // The Laplacian part of the Newtonian stress goes through Morris' operator
+                    // below; T keeps the polymer stress, −P and C2 (∇·v) I.
+                    ViscousOperator::Morris => {
+                        let b = prm.c2 * (k[(0, 0)] + k[(1, 1)]) - pr[i];
+                        let sxy = scale * 0.5 * (sp[(0, 1)] + sp[(1, 0)]);
+                        [scale * sp[(0, 0)] + b, sxy, scale * sp[(1, 1)] + b]
+                    }
+                };
             });
         let (fluid_t, wall_t) = self.t_all.split_at_mut(nf);
         walls::stress(
@@ -397,8 +430,23 @@ impl Solver {
         self.msph
             .solve(&self.nb, &self.vol, &self.t_all, true, &mut self.grad_t);
 
+        if prm.viscous == ViscousOperator::Morris {
+            let (nb, vol, vel) = (&self.nb, &self.vol, &self.vel_all);
+            let norm = &self.lap_norm;
+            self.lap
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(i, l)| *l = morris::laplacian(i, nb, vol, vel) * norm[i]);
+        }
+
         // Momentum, positions, shifting.
         let dt = prm.dt;
+        let lap = &self.lap;
+        let c2_lap = if prm.viscous == ViscousOperator::Morris {
+            prm.c2
+        } else {
+            0.0
+        };
         let (gt, rho, xs, shv, kap) = (
             &self.grad_t,
             &self.rho,
@@ -413,7 +461,7 @@ impl Solver {
             .for_each(|(i, (x, v))| {
                 let g = &gt[i];
                 let div = Vec2::new(g[0].1.x + g[1].1.y, g[1].1.x + g[2].1.y);
-                let acc = (div / rho[i] + prm.force) / prm.c1;
+                let acc = ((div + lap[i] * c2_lap) / rho[i] + prm.force) / prm.c1;
                 let vn = *v + acc * dt;
                 let sh = shv[i];
                 let k = &kap[i];
@@ -434,6 +482,72 @@ impl Solver {
             density_rms: (dsum / nf as Real).sqrt(),
             fallbacks,
         })
+    }
+
+    /// Shepard-normalised SPH interpolation of per-particle values at free points (line
+    /// samples): f(x) = Σ_j V_j f_j W(x − x_j) / Σ_j V_j W(x − x_j) over fluid particles.
+    /// Returns (Σ_j V_j W, f) per point: the weight is about 1 in the bulk, smaller at a
+    /// wall, 0 (with f = 0) where no fluid particle is within the support.
+    pub fn interpolate<const N: usize>(
+        &self,
+        points: &[Vec2],
+        values: &[[Real; N]],
+    ) -> Vec<(Real, [Real; N])> {
+        let cells = CellList::new(
+            &self.x,
+            self.geom.lx,
+            self.geom.y_range,
+            self.kernel.support(),
+        );
+        let r2 = self.kernel.support() * self.kernel.support();
+        points
+            .par_iter()
+            .map(|q| {
+                let (mut wsum, mut acc) = (0.0, [0.0; N]);
+                cells.for_each_near(&self.x, *q, |j, d| {
+                    let dd = d.norm_squared();
+                    if dd < r2 {
+                        let w = self.vol[j] * self.kernel.w(dd.sqrt());
+                        wsum += w;
+                        for (a, v) in acc.iter_mut().zip(values[j].iter()) {
+                            *a += v * w;
+                        }
+                    }
+                });
+                if wsum > 0.0 {
+                    acc.iter_mut().for_each(|a| *a /= wsum);
+                }
+                (wsum, acc)
+            })
+            .collect()
+    }
+
+    /// Velocity, pressure, density and stress interpolated at free points.
+    pub fn sample(&self, points: &[Vec2]) -> Vec<Sample> {
+        let vals: Vec<[Real; 7]> = (0..self.x.len())
+            .map(|i| {
+                let s = self.sigma[i];
+                [
+                    self.v[i].x,
+                    self.v[i].y,
+                    self.p[i],
+                    self.rho[i],
+                    s[0],
+                    s[1],
+                    s[2],
+                ]
+            })
+            .collect();
+        self.interpolate(points, &vals)
+            .into_iter()
+            .map(|(weight, a)| Sample {
+                weight,
+                v: Vec2::new(a[0], a[1]),
+                p: a[2],
+                rho: a[3],
+                sigma: [a[4], a[5], a[6]],
+            })
+            .collect()
     }
 
     fn check_density(&self, step: u64, time: Real) -> Result<(), SolverError> {

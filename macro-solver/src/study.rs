@@ -25,6 +25,28 @@ pub fn converge(cfg: &Config, resolutions: &[u32], out: &Path) -> anyhow::Result
 pub fn table(cfg: &Config, resolutions: &[u32], s: &[Summary]) -> String {
     let half = 0.5 * cfg.raw.geometry.width;
     let mut t = String::new();
+    if cfg.raw.analysis.analytic == crate::config::AnalyticCase::None {
+        let _ = writeln!(
+            t,
+            "| b/spacing | fluid particles | Δt (τe) | steps | flow rate Q | centreline max v_x | centreline asymmetry | max abs(ρ−1) | wall s |"
+        );
+        let _ = writeln!(t, "|---|---|---|---|---|---|---|---|---|");
+        for (r, sm) in resolutions.iter().zip(s) {
+            let _ = writeln!(
+                t,
+                "| {r} | {} | {:.3e} | {} | {:.5} | {:.5} | {:.4} | {:.2e} | {:.1} |",
+                sm.particles,
+                sm.dt,
+                sm.steps,
+                sm.flow_rate,
+                sm.centreline_max,
+                sm.centreline_asymmetry,
+                sm.density_fluctuation_max,
+                sm.wall_seconds
+            );
+        }
+        return t;
+    }
     let _ = writeln!(
         t,
         "| b/spacing | spacings per H | fluid particles | Δt (τe) | steps | l2 error (all outputs) | l2 error (end) | order | max abs(ρ−1) | wall s |"

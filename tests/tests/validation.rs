@@ -29,7 +29,7 @@ fn run(config: &str, name: &str) -> serde_json::Value {
 /// Rung 1: Newtonian start-up between walls (H = 10 spacings, 200 fluid particles),
 /// transient and steady, against the series solution.
 /// Tolerance: l2 < 0.02 (the target). At this resolution the error is a
-/// discretisation error (0.0063 measured; it falls with resolution, README table);
+/// discretisation error (0.0049 measured; it falls with resolution, README table);
 /// there is no noise to allow for, the run is deterministic.
 /// Density fluctuation < 1 %: Mach 0.02 gives ~Ma² = 4e-4 (3.2e-4 measured).
 #[test]
@@ -47,7 +47,7 @@ fn newtonian_poiseuille_startup() {
 
 /// Rung 2: Oldroyd-B start-up (β = 1/9, E = 1) against Waters & King (1970).
 /// Tolerances: l2 < 0.05 and overshoot peak time and height within 5 % (the issue's
-/// targets; measured 0.0082, 0.23 % and 1.35 % at this resolution). Density < 1 %.
+/// targets; measured 0.0062, 0.17 % and 1.18 % at this resolution). Density < 1 %.
 #[test]
 fn oldroyd_b_waters_king() {
     let s = run("configs/poiseuille-oldroyd-b.toml", "val-wk");

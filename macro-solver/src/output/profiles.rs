@@ -79,3 +79,87 @@ pub fn write(
     }
     Ok(())
 }
+
+/// One sample of a line along x (SPH-interpolated at the point).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LineBin {
+    /// Bin centre.
+    pub x: Real,
+    /// Shepard weight of the sample (0: no fluid there).
+    pub weight: Real,
+    /// Mean v_x.
+    pub vx: Real,
+    /// Mean pressure P(d).
+    pub p: Real,
+    /// Mean total pressure P(tot) = P(d) + P(h), ∇P(h) = −ρF (SPEC §2).
+    pub p_tot: Real,
+    /// Mean σxy.
+    pub sxy: Real,
+    /// Mean N1.
+    pub n1: Real,
+    /// Principal stress difference sqrt(4σxy² + N1²) of the mean stress.
+    pub psd: Real,
+}
+
+/// Header of a line-sample CSV.
+pub const LINE_HEADER: &str = "time,x,weight,vx,p,p_tot,sxy,n1,psd";
+
+/// Sample points along y = `y0`, one per spacing over [−lx/2, lx/2).
+pub fn line_points(y0: Real, lx: Real, spacing: Real) -> Vec<Vec2> {
+    let n = (lx / spacing).round() as usize;
+    (0..n)
+        .map(|k| Vec2::new(-0.5 * lx + (k as Real + 0.5) * spacing, y0))
+        .collect()
+}
+
+/// Line bins from interpolated samples; P(tot) = P(d) − ρ F_x x.
+pub fn line_bins(
+    points: &[Vec2],
+    samples: &[crate::solver::Sample],
+    force_x: Real,
+) -> Vec<LineBin> {
+    points
+        .iter()
+        .zip(samples)
+        .map(|(q, s)| {
+            let n1 = s.sigma[0] - s.sigma[2];
+            LineBin {
+                x: q.x,
+                weight: s.weight,
+                vx: s.v.x,
+                p: s.p,
+                p_tot: s.p - s.rho * force_x * q.x,
+                sxy: s.sigma[1],
+                n1,
+                psd: (4.0 * s.sigma[1] * s.sigma[1] + n1 * n1).sqrt(),
+            }
+        })
+        .collect()
+}
+
+/// Append a line sample.
+pub fn write_line(out: &mut impl Write, time: Real, bins: &[LineBin]) -> std::io::Result<()> {
+    for b in bins {
+        writeln!(
+            out,
+            "{time:.9e},{:.6e},{:.4},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e},{:.9e}",
+            b.x, b.weight, b.vx, b.p, b.p_tot, b.sxy, b.n1, b.psd
+        )?;
+    }
+    Ok(())
+}
+
+/// max_x abs(v(x) − v(−x)) / max_x abs(v): mirror asymmetry of a line sample about x = 0.
+pub fn asymmetry(bins: &[LineBin]) -> Real {
+    let n = bins.len();
+    let vmax = bins.iter().map(|b| b.vx.abs()).fold(0.0, Real::max);
+    let d = (0..n)
+        .map(|k| (bins[k].vx - bins[n - 1 - k].vx).abs())
+        .fold(0.0, Real::max);
+    if vmax > 0.0 { d / vmax } else { 0.0 }
+}
+
+/// Flow rate per unit depth Q = Σ_i V_i v_x,i / Lx.
+pub fn flow_rate(vol: impl Iterator<Item = Real>, v: &[Vec2], lx: Real) -> Real {
+    vol.zip(v).map(|(w, u)| w * u.x).sum::<Real>() / lx
+}

@@ -94,6 +94,21 @@ pub struct Summary {
     pub l2_error_final: Option<Real>,
     /// Exact steady centreline velocity.
     pub steady_max_exact: Option<Real>,
+    /// Flow rate per unit depth Q = Σ V_i v_x,i / Lx at the end (b²/τe).
+    pub flow_rate: Real,
+    /// Flow rate averaged over the window: (mean, standard error).
+    pub flow_rate_avg: Option<(Real, Real)>,
+    /// The averaging window (τe).
+    pub average_window: Option<(Real, Real)>,
+    /// Samples taken in the window.
+    pub average_samples: usize,
+    /// Probe table (time averages with standard errors).
+    pub probes: Vec<crate::analysis::ProbeResult>,
+    /// Largest mean v_x along the centreline y = 0 at the end (bins one spacing wide).
+    pub centreline_max: Real,
+    /// Mirror asymmetry of the centreline v_x about x = 0 at the end:
+    /// max abs(v(x) − v(−x)) / max abs(v).
+    pub centreline_asymmetry: Real,
     /// Velocity overshoot (start-up flows with one).
     pub overshoot: Option<Overshoot>,
     /// Provenance.

@@ -4,6 +4,7 @@ pub mod cells;
 pub mod eos;
 pub mod fickian_shifting;
 pub mod kernel;
+pub mod morris;
 pub mod msph;
 pub mod walls;
 pub mod xsph;
