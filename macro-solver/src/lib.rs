@@ -2,6 +2,7 @@
 //! (SPEC §2), coupled to micro models through [`coupling::Coupling`].
 #![warn(missing_docs)]
 
+pub mod analysis;
 pub mod analytic;
 pub mod bench;
 pub mod cli_bench_micro;
@@ -15,3 +16,4 @@ pub mod rheo_plot;
 pub mod run;
 pub mod solver;
 pub mod sph;
+pub mod study;

@@ -10,13 +10,13 @@
 //! (continuity would accumulate round-off and shifting errors over 10⁵ steps) and the
 //! walls fill every support, so it has no free-surface deficit here.
 
-use crate::config::{Config, WallVelocity};
+use crate::config::{Config, ShiftingLaw, ViscousOperator, WallVelocity};
 use crate::coupling::{Coupling, CouplingError};
 use crate::geometry::{Geometry, wrap};
 use crate::sph::cells::{CellList, Neighbours};
 use crate::sph::kernel::Wendland;
 use crate::sph::msph::Msph;
-use crate::sph::{eos, walls, xsph, xu_shifting};
+use crate::sph::{eos, fickian_shifting, morris, walls, xsph, xu_shifting};
 use micro_pool::StepCtx;
 use micro_pool::math::{Mat3, Real, Vec2};
 use rayon::prelude::*;
@@ -42,7 +42,7 @@ pub enum SolverError {
     },
     /// Density left the weakly compressible regime.
     #[error(
-        "step {step} (t = {time:.4} τe): density of fluid particle {particle} is {rho:.5}, |ρ − 1| = {dev:.3e} exceeds sph.max-density-deviation = {bound}; raise C3 or lower the flow rate"
+        "step {step} (t = {time:.4} τe): density of fluid particle {particle} is {rho:.5}, |ρ − 1| = {dev:.3e} exceeds sph.max-density-deviation = {bound}: the run is unstable (check Δt with `mss check`) or too compressible (raise C3)"
     )]
     DensityDrift {
         /// Step.
@@ -84,6 +84,21 @@ pub enum SolverError {
     },
 }
 
+/// Fields interpolated at a free point.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Sample {
+    /// Σ_j V_j W: about 1 in the bulk, smaller near walls, 0 outside the fluid.
+    pub weight: Real,
+    /// Velocity.
+    pub v: Vec2,
+    /// Pressure P(d).
+    pub p: Real,
+    /// Density.
+    pub rho: Real,
+    /// Total deviatoric stress (xx, xy, yy).
+    pub sigma: [Real; 3],
+}
+
 /// Per-step figures the run loop records.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StepInfo {
@@ -108,10 +123,16 @@ pub struct Params {
     pub force: Vec2,
     /// XSPH ε1.
     pub xsph: Real,
-    /// Shifting ε2.
+    /// Shifting law.
+    pub shifting_law: ShiftingLaw,
+    /// Shifting coefficient.
     pub shifting: Real,
+    /// Smoothing length.
+    pub h: Real,
     /// Wall velocity interpolation.
     pub wall_velocity: WallVelocity,
+    /// Viscous operator.
+    pub viscous: ViscousOperator,
     /// Density bound.
     pub max_density_deviation: Real,
     /// Time step.
@@ -130,8 +151,11 @@ impl Params {
             c3: r.physics.c3,
             force: Vec2::new(r.physics.force[0], r.physics.force[1]),
             xsph: r.sph.xsph,
+            shifting_law: r.sph.shifting_law,
             shifting: r.sph.shifting,
+            h: c.h,
             wall_velocity: r.sph.wall_velocity,
+            viscous: r.sph.viscous,
             max_density_deviation: r.sph.max_density_deviation,
             dt: c.dt,
             seed: r.seed,
@@ -180,12 +204,12 @@ pub struct Solver {
     msph: Msph,
     msph_mirror: Msph,
     vel_all: Vec<[Real; 2]>,
-    vel_vec: Vec<Vec2>,
     t_all: Vec<[Real; 3]>,
-    grad_v: Vec<[(Real, Vec2); 2]>,
     grad_t: Vec<[(Real, Vec2); 3]>,
     xsph_dv: Vec<Vec2>,
     shift: Vec<Vec2>,
+    lap: Vec<Vec2>,
+    lap_norm: Vec<Real>,
 }
 
 impl Solver {
@@ -229,12 +253,12 @@ impl Solver {
             msph: Msph::default(),
             msph_mirror: Msph::default(),
             vel_all: vec![[0.0; 2]; nf + nw],
-            vel_vec: vec![Vec2::zeros(); nf + nw],
             t_all: vec![[0.0; 3]; nf + nw],
-            grad_v: vec![[(0.0, Vec2::zeros()); 2]; nf],
             grad_t: vec![[(0.0, Vec2::zeros()); 3]; nf],
             xsph_dv: vec![Vec2::zeros(); nf],
             shift: vec![Vec2::zeros(); nf],
+            lap: vec![Vec2::zeros(); nf],
+            lap_norm: vec![1.0; nf],
             geom,
         }
     }
@@ -250,6 +274,11 @@ impl Solver {
     }
 
     /// Advance one step, taking σ(p) from `coupling`.
+    ///
+    /// Passes over the neighbour pairs: the search (which also sums the density and the
+    /// shifting direction), the mirror points (wall velocity), the fluid MSPH systems
+    /// with the velocity gradient (XSPH comes from the same sums), the mirror points
+    /// again (wall stress), and the stress divergence.
     pub fn step(&mut self, coupling: &mut dyn Coupling) -> Result<StepInfo, SolverError> {
         let nf = self.x.len();
         let nw = self.geom.wall.len();
@@ -266,51 +295,33 @@ impl Solver {
             .search(&cells, &self.all_x, nf, &self.geom.mirror, &self.kernel);
 
         // Summation density, EOS, volumes.
-        let (nb, mass) = (&self.nb, self.mass);
-        self.rho.par_iter_mut().enumerate().for_each(|(i, r)| {
-            *r = mass * nb.range(i).map(|k| nb.w[k]).sum::<Real>();
-        });
-        let (mut dmax, mut dsum, mut worst) = (0.0, 0.0, 0);
-        for (i, r) in self.rho.iter().enumerate() {
-            let d = (r - 1.0).abs();
-            dsum += d * d;
-            if d > dmax || d.is_nan() {
-                dmax = d;
-                worst = i;
-            }
-        }
-        if !dmax.is_finite() || dmax > prm.max_density_deviation {
-            if !dmax.is_finite() {
-                return Err(SolverError::NonFinite {
-                    step,
-                    time,
-                    particle: worst,
-                    quantity: "density",
-                    value: format!("{}", self.rho[worst]),
-                });
-            }
-            return Err(SolverError::DensityDrift {
-                step,
-                time,
-                particle: worst,
-                rho: self.rho[worst],
-                dev: dmax,
-                bound: prm.max_density_deviation,
+        let mass = self.mass;
+        let sums = &self.nb.sums;
+        self.rho
+            .par_iter_mut()
+            .zip(self.p.par_iter_mut())
+            .zip(self.vol[..nf].par_iter_mut())
+            .enumerate()
+            .for_each(|(i, ((r, p), v))| {
+                *r = mass * sums[i].w;
+                *p = eos::pressure(prm.c3, *r);
+                *v = mass / *r;
             });
-        }
-        for i in 0..nf {
-            self.vol[i] = mass / self.rho[i];
-            self.p[i] = eos::pressure(prm.c3, self.rho[i]);
-        }
+        self.check_density(step, time)?;
+        let (dmax, dsum) = self
+            .rho
+            .par_iter()
+            .map(|r| {
+                let d = (r - 1.0).abs();
+                (d, d * d)
+            })
+            .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1 + b.1));
 
-        // MSPH systems.
-        let mut fallbacks = self.msph.build(&self.nb, &self.vol);
-        fallbacks += self.msph_mirror.build(&self.nb_mirror, &self.vol);
-
-        // Wall velocities, then κ.
+        // Wall velocities from the mirror points.
         for i in 0..nf {
             self.vel_all[i] = [self.v[i].x, self.v[i].y];
         }
+        let mut fallbacks = self.msph_mirror.build(&self.nb_mirror, &self.vol);
         walls::velocity(
             prm.wall_velocity,
             &self.nb_mirror,
@@ -322,38 +333,56 @@ impl Solver {
         for w in 0..nw {
             self.vel_all[nf + w] = [self.wall_v[w].x, self.wall_v[w].y];
         }
-        let own: Vec<[Real; 2]> = self.vel_all[..nf].to_vec();
-        self.msph.solve(
-            &self.nb,
-            &self.vol,
-            &self.vel_all,
-            Some(&own),
-            &mut self.grad_v,
-        );
-        for (k, g) in self.kappa.iter_mut().zip(&self.grad_v) {
-            *k = Mat3::new(
-                g[0].1.x, g[0].1.y, 0.0, g[1].1.x, g[1].1.y, 0.0, 0.0, 0.0, 0.0,
-            );
-        }
-        for i in 0..nf {
-            self.vel_vec[i] = self.v[i];
-        }
-        self.vel_vec[nf..].copy_from_slice(&self.wall_v);
-        xsph::correction(
-            prm.xsph,
-            &self.nb,
-            &self.vol,
-            &self.vel_vec,
-            &mut self.xsph_dv,
-        );
-        let umax = self.v.iter().map(|v| v.norm()).fold(0.0, Real::max);
-        xu_shifting::shifts(
-            prm.shifting,
-            umax * prm.dt,
-            self.geom.spacing,
-            &self.nb,
-            &mut self.shift,
-        );
+
+        // Fluid MSPH systems, κ, XSPH and shifting in one pass.
+        let umax = self
+            .v
+            .par_iter()
+            .map(|v| v.norm())
+            .reduce(|| 0.0, Real::max);
+        let (nb, vol, vel) = (&self.nb, &self.vol, &self.vel_all);
+        let spacing = self.geom.spacing;
+        self.msph.inv.resize(nf, None);
+        fallbacks += self
+            .msph
+            .inv
+            .par_iter_mut()
+            .zip(self.kappa.par_iter_mut())
+            .zip(self.xsph_dv.par_iter_mut())
+            .zip(self.shift.par_iter_mut())
+            .zip(self.lap_norm.par_iter_mut())
+            .enumerate()
+            .map(|(i, ((((inv, kap), xs), sh), ln))| {
+                let m = Msph::system(i, nb, vol);
+                *ln = morris::normalisation(m[(1, 1)] + m[(2, 2)]);
+                let rhs = Msph::gather(i, nb, vol, vel);
+                *inv = Msph::invert(&m);
+                let g = match *inv {
+                    Some(mi) => [mi * rhs[0], mi * rhs[1]].map(|x| Vec2::new(x.y, x.z)),
+                    None => {
+                        let r = Msph::fallback(i, nb, vol, vel, Some(&vel[i]));
+                        [r[0].1, r[1].1]
+                    }
+                };
+                *kap = Mat3::new(g[0].x, g[0].y, 0.0, g[1].x, g[1].y, 0.0, 0.0, 0.0, 0.0);
+                let vi = Vec2::new(vel[i][0], vel[i][1]);
+                *xs = xsph::correction(prm.xsph, Vec2::new(rhs[0].x, rhs[1].x), m[(0, 0)], vi);
+                *sh = match prm.shifting_law {
+                    ShiftingLaw::Xu => {
+                        xu_shifting::shift(prm.shifting, umax * prm.dt, spacing, &nb.sums[i])
+                    }
+                    ShiftingLaw::Fickian => fickian_shifting::shift(
+                        prm.shifting,
+                        prm.h,
+                        vi.norm(),
+                        prm.dt,
+                        Vec2::new(m[(1, 0)], m[(2, 0)]),
+                        spacing,
+                    ),
+                };
+                usize::from(inv.is_none())
+            })
+            .sum::<usize>();
 
         // Micro stress under κ_n, then the total stress of eq 12.
         let ctx = StepCtx {
@@ -366,53 +395,85 @@ impl Solver {
             .step(&ctx, &self.kappa, &mut self.sigma_p)
             .map_err(|source| SolverError::Coupling { step, source })?;
         let scale = (1.0 - prm.c2) / self.eta0_p;
-        for i in 0..nf {
-            let (sp, k) = (&self.sigma_p[i], &self.kappa[i]);
-            let s = [
-                scale * sp[(0, 0)] + prm.c2 * 2.0 * k[(0, 0)],
-                scale * 0.5 * (sp[(0, 1)] + sp[(1, 0)]) + prm.c2 * (k[(0, 1)] + k[(1, 0)]),
-                scale * sp[(1, 1)] + prm.c2 * 2.0 * k[(1, 1)],
-            ];
-            self.sigma[i] = s;
-            self.t_all[i] = [s[0] - self.p[i], s[1], s[2] - self.p[i]];
-        }
+        let (sp, kap, pr) = (&self.sigma_p, &self.kappa, &self.p);
+        self.sigma
+            .par_iter_mut()
+            .zip(self.t_all[..nf].par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (s, t))| {
+                let (sp, k) = (&sp[i], &kap[i]);
+                *s = [
+                    scale * sp[(0, 0)] + prm.c2 * 2.0 * k[(0, 0)],
+                    scale * 0.5 * (sp[(0, 1)] + sp[(1, 0)]) + prm.c2 * (k[(0, 1)] + k[(1, 0)]),
+                    scale * sp[(1, 1)] + prm.c2 * 2.0 * k[(1, 1)],
+                ];
+                *t = match prm.viscous {
+                    ViscousOperator::Msph => [s[0] - pr[i], s[1], s[2] - pr[i]],
+                    // The Laplacian part of the Newtonian stress goes through Morris' operator
+                    // below; T keeps the polymer stress, −P and C2 (∇·v) I.
+                    ViscousOperator::Morris => {
+                        let b = prm.c2 * (k[(0, 0)] + k[(1, 1)]) - pr[i];
+                        let sxy = scale * 0.5 * (sp[(0, 1)] + sp[(1, 0)]);
+                        [scale * sp[(0, 0)] + b, sxy, scale * sp[(1, 1)] + b]
+                    }
+                };
+            });
+        let (fluid_t, wall_t) = self.t_all.split_at_mut(nf);
         walls::stress(
             &self.nb_mirror,
             &self.msph_mirror,
             &self.vol,
-            &self.t_all[..nf],
+            fluid_t,
             &self.geom,
-            &mut self.wall_t,
+            wall_t,
         );
-        self.t_all[nf..].copy_from_slice(&self.wall_t);
-        let own_t: Vec<[Real; 3]> = self.t_all[..nf].to_vec();
-        self.msph.solve(
-            &self.nb,
-            &self.vol,
-            &self.t_all,
-            Some(&own_t),
-            &mut self.grad_t,
-        );
+        self.msph
+            .solve(&self.nb, &self.vol, &self.t_all, true, &mut self.grad_t);
+
+        if prm.viscous == ViscousOperator::Morris {
+            let (nb, vol, vel) = (&self.nb, &self.vol, &self.vel_all);
+            let norm = &self.lap_norm;
+            self.lap
+                .par_iter_mut()
+                .enumerate()
+                .for_each(|(i, l)| *l = morris::laplacian(i, nb, vol, vel) * norm[i]);
+        }
 
         // Momentum, positions, shifting.
         let dt = prm.dt;
-        for i in 0..nf {
-            let g = &self.grad_t[i];
-            let div = Vec2::new(g[0].1.x + g[1].1.y, g[1].1.x + g[2].1.y);
-            let acc = (div / self.rho[i] + prm.force) / prm.c1;
-            let vn = self.v[i] + acc * dt;
-            let mut xn = self.x[i] + (vn + self.xsph_dv[i]) * dt;
-            let sh = self.shift[i];
-            xn += sh;
-            let k = &self.kappa[i];
-            let dv = Vec2::new(
-                k[(0, 0)] * sh.x + k[(0, 1)] * sh.y,
-                k[(1, 0)] * sh.x + k[(1, 1)] * sh.y,
-            );
-            self.v[i] = vn + dv;
-            xn.x = wrap(xn.x, lx);
-            self.x[i] = xn;
-        }
+        let lap = &self.lap;
+        let c2_lap = if prm.viscous == ViscousOperator::Morris {
+            prm.c2
+        } else {
+            0.0
+        };
+        let (gt, rho, xs, shv, kap) = (
+            &self.grad_t,
+            &self.rho,
+            &self.xsph_dv,
+            &self.shift,
+            &self.kappa,
+        );
+        self.x
+            .par_iter_mut()
+            .zip(self.v.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (x, v))| {
+                let g = &gt[i];
+                let div = Vec2::new(g[0].1.x + g[1].1.y, g[1].1.x + g[2].1.y);
+                let acc = ((div + lap[i] * c2_lap) / rho[i] + prm.force) / prm.c1;
+                let vn = *v + acc * dt;
+                let sh = shv[i];
+                let k = &kap[i];
+                let dv = Vec2::new(
+                    k[(0, 0)] * sh.x + k[(0, 1)] * sh.y,
+                    k[(1, 0)] * sh.x + k[(1, 1)] * sh.y,
+                );
+                let mut xn = *x + (vn + xs[i]) * dt + sh;
+                xn.x = wrap(xn.x, lx);
+                *x = xn;
+                *v = vn + dv;
+            });
         self.check_fields(step + 1, time + dt)?;
         self.step += 1;
         self.time = time + dt;
@@ -423,47 +484,141 @@ impl Solver {
         })
     }
 
-    fn check_fields(&self, step: u64, time: Real) -> Result<(), SolverError> {
-        for i in 0..self.x.len() {
-            let (x, v) = (self.x[i], self.v[i]);
-            if !(v.x.is_finite() && v.y.is_finite()) {
+    /// Shepard-normalised SPH interpolation of per-particle values at free points (line
+    /// samples): f(x) = Σ_j V_j f_j W(x − x_j) / Σ_j V_j W(x − x_j) over fluid particles.
+    /// Returns (Σ_j V_j W, f) per point: the weight is about 1 in the bulk, smaller at a
+    /// wall, 0 (with f = 0) where no fluid particle is within the support.
+    pub fn interpolate<const N: usize>(
+        &self,
+        points: &[Vec2],
+        values: &[[Real; N]],
+    ) -> Vec<(Real, [Real; N])> {
+        let cells = CellList::new(
+            &self.x,
+            self.geom.lx,
+            self.geom.y_range,
+            self.kernel.support(),
+        );
+        let r2 = self.kernel.support() * self.kernel.support();
+        points
+            .par_iter()
+            .map(|q| {
+                let (mut wsum, mut acc) = (0.0, [0.0; N]);
+                cells.for_each_near(&self.x, *q, |j, d| {
+                    let dd = d.norm_squared();
+                    if dd < r2 {
+                        let w = self.vol[j] * self.kernel.w(dd.sqrt());
+                        wsum += w;
+                        for (a, v) in acc.iter_mut().zip(values[j].iter()) {
+                            *a += v * w;
+                        }
+                    }
+                });
+                if wsum > 0.0 {
+                    acc.iter_mut().for_each(|a| *a /= wsum);
+                }
+                (wsum, acc)
+            })
+            .collect()
+    }
+
+    /// Velocity, pressure, density and stress interpolated at free points.
+    pub fn sample(&self, points: &[Vec2]) -> Vec<Sample> {
+        let vals: Vec<[Real; 7]> = (0..self.x.len())
+            .map(|i| {
+                let s = self.sigma[i];
+                [
+                    self.v[i].x,
+                    self.v[i].y,
+                    self.p[i],
+                    self.rho[i],
+                    s[0],
+                    s[1],
+                    s[2],
+                ]
+            })
+            .collect();
+        self.interpolate(points, &vals)
+            .into_iter()
+            .map(|(weight, a)| Sample {
+                weight,
+                v: Vec2::new(a[0], a[1]),
+                p: a[2],
+                rho: a[3],
+                sigma: [a[4], a[5], a[6]],
+            })
+            .collect()
+    }
+
+    fn check_density(&self, step: u64, time: Real) -> Result<(), SolverError> {
+        let bound = self.params.max_density_deviation;
+        let bad = self
+            .rho
+            .par_iter()
+            .position_first(|r| (r - 1.0).abs().is_nan() || (r - 1.0).abs() > bound);
+        if let Some(i) = bad {
+            let rho = self.rho[i];
+            if !rho.is_finite() {
                 return Err(SolverError::NonFinite {
                     step,
                     time,
                     particle: i,
-                    quantity: "velocity",
-                    value: format!("({}, {})", v.x, v.y),
+                    quantity: "density",
+                    value: format!("{rho}"),
                 });
             }
-            if !(x.x.is_finite() && x.y.is_finite()) {
-                return Err(SolverError::NonFinite {
-                    step,
-                    time,
-                    particle: i,
-                    quantity: "position",
-                    value: format!("({}, {})", x.x, x.y),
-                });
-            }
-            let s = self.sigma[i];
-            if !s.iter().all(|c| c.is_finite()) {
-                return Err(SolverError::NonFinite {
-                    step,
-                    time,
-                    particle: i,
-                    quantity: "stress",
-                    value: format!("{s:?}"),
-                });
-            }
-            if !self.geom.inside_fluid(x) {
-                return Err(SolverError::Escaped {
-                    step,
-                    time,
-                    particle: i,
-                    x: x.x,
-                    y: x.y,
-                });
-            }
+            return Err(SolverError::DensityDrift {
+                step,
+                time,
+                particle: i,
+                rho,
+                dev: (rho - 1.0).abs(),
+                bound,
+            });
         }
         Ok(())
+    }
+
+    fn check_fields(&self, step: u64, time: Real) -> Result<(), SolverError> {
+        let bad = (0..self.x.len()).into_par_iter().find_first(|&i| {
+            let (x, v, s) = (self.x[i], self.v[i], self.sigma[i]);
+            let finite = v.x.is_finite() && v.y.is_finite() && x.x.is_finite() && x.y.is_finite();
+            !(finite && s.iter().all(|c| c.is_finite()) && self.geom.inside_fluid(x))
+        });
+        let Some(i) = bad else { return Ok(()) };
+        let (x, v, s) = (self.x[i], self.v[i], self.sigma[i]);
+        Err(if !(v.x.is_finite() && v.y.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "velocity",
+                value: format!("({}, {})", v.x, v.y),
+            }
+        } else if !(x.x.is_finite() && x.y.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "position",
+                value: format!("({}, {})", x.x, x.y),
+            }
+        } else if !s.iter().all(|c| c.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "stress",
+                value: format!("{s:?}"),
+            }
+        } else {
+            SolverError::Escaped {
+                step,
+                time,
+                particle: i,
+                x: x.x,
+                y: x.y,
+            }
+        })
     }
 }
