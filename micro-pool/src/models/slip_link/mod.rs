@@ -72,13 +72,19 @@
 //! the event check (≈ 80 instructions), and under flow the strand pass (≈ 150
 //! instructions: SSE, 4 strands per lane block, one sqrt and one division per strand).
 //! Instruction counts from `valgrind --tool=callgrind`: 138 per chain-step at rest, 290
-//! under shear. With the data in cache this is ≈ 16 ns (rest) and ≈ 31 ns (shear) of
-//! CPU time per chain-step; on the 0.94 GB working set the shear step streams ≈ 190
-//! bytes per chain-step (strand slots 144, ends and cached lengths ≈ 50) and is bound by
-//! the memory bandwidth (single-thread streaming read measured at ≈ 6 GB/s on the shared
-//! development machine with `cargo run --release -p micro-pool --example membw`). At
-//! rest only the ends are touched (no strand pass: κ = 0 leaves the reference-frame
-//! strands, their cached lengths and the stress moment unchanged).
+//! under shear. With the data in cache (16 particles) this is ≈ 16 ns (rest) and
+//! ≈ 31 ns (shear) of CPU time per chain-step. On the 0.94 GB working set the shear
+//! step costs ≈ 54 ns of CPU time: it streams ≈ 190 bytes per chain-step (inline strand
+//! slots 144, ends and cached lengths ≈ 50) and is bound by the memory bandwidth (a
+//! single-thread streaming read runs at ≈ 6 GB/s on the shared development machine:
+//! `cargo run --release -p micro-pool --example membw`); at rest only the ends are
+//! touched (no strand pass: κ = 0 leaves the reference-frame strands, their cached
+//! lengths and the stress moment unchanged), ≈ 26 ns. The bench also prints CPU time
+//! (from /proc/self/task/*/schedstat) because the development machine is shared: with 2
+//! threads the summed CPU time per chain-step equals the single-thread one (no loss to
+//! sharing), but the wall-clock speed-up was only 1.0–1.2× while the other core was busy
+//! with other work (load 5–6 on 2 cores). Storing the ends and cached lengths in f32 was
+//! tried: 13 bytes per chain less, no measurable time gained, so they stay f64.
 
 pub mod doi_takimoto;
 pub mod equilibration;
