@@ -214,6 +214,10 @@ pub struct Ensemble {
     lmax: Real,
     pending: VecDeque<Pending>,
     counters: Counters,
+    /// Test knob: store strands with a 10-bit mantissa instead of f32's 24 bits, to show
+    /// that the rheology does not depend on the storage precision.
+    #[serde(default)]
+    coarse: bool,
 }
 
 #[inline]
@@ -304,6 +308,7 @@ impl Ensemble {
             lmax: 0.0,
             pending: VecDeque::new(),
             counters: Counters::default(),
+            coarse: false,
         };
         let mut slots: Vec<(u32, u32)> = Vec::with_capacity(np * nl0);
         for c in 0..np {
@@ -488,7 +493,17 @@ impl Ensemble {
 
     #[inline]
     fn put_ref(&mut self, c: usize, k: usize, r: [Real; 3]) {
-        self.put_raw(c, k, [r[0] as f32, r[1] as f32, r[2] as f32]);
+        let mut v = [r[0] as f32, r[1] as f32, r[2] as f32];
+        if self.coarse {
+            // Round to 10 mantissa bits (relative 2^-11), symmetric in sign.
+            v = v.map(|x| f32::from_bits((x.to_bits() + 0x1000) & !0x1FFF));
+        }
+        self.put_raw(c, k, v);
+    }
+
+    /// Stores strands with a 10-bit mantissa from now on (a precision test knob).
+    pub fn set_coarse_storage(&mut self, on: bool) {
+        self.coarse = on;
     }
 
     /// Stores the physical vector u as strand k of chain c (reference frame F⁻¹ u).

@@ -502,3 +502,77 @@ fn cached_eta0_matches_a_fresh_step_strain() {
         r.step.eta0_err
     );
 }
+
+#[test]
+fn rheology_does_not_depend_on_strand_storage_precision() {
+    // f32 strand storage (24-bit mantissa) against a 10-bit mantissa, 8000× coarser:
+    // if steady shear at γ̇τe = 1e-2 (Wi ≈ 2.5: strand pass, rebases, events) and the
+    // equilibrium ⟨Z⟩ and σ_eq do not move beyond their statistical errors with the
+    // coarse storage, f32 rounding cannot move them either. 6 × 150 chains, 300 τe
+    // equilibration, then 400 τe of shear at Δt = 0.05, averaged over the last 200 τe;
+    // errors between ensembles; tolerance 4 combined standard errors.
+    let measure = |coarse: bool| -> (Vec<Real>, Vec<Real>, Vec<Real>) {
+        let mut m = model(150, 0, 6, 61);
+        for e in m.ensembles_mut() {
+            e.set_coarse_storage(coarse);
+        }
+        let rest = vec![Mat3::zeros(); 6];
+        run_steps(&mut m, 0, 6000, 0.05, &rest);
+        let sig: Vec<Real> = m
+            .ensembles()
+            .iter()
+            .map(|e| e.raw_stress().trace() / 3.0)
+            .collect();
+        let z: Vec<Real> = m
+            .ensembles()
+            .iter()
+            .map(|e| (0..e.chains()).map(|c| e.links(c) as Real).sum::<Real>() / e.chains() as Real)
+            .collect();
+        let k = vec![shear(0.01); 6];
+        let mut sxy = vec![0.0; 6];
+        let mut s = vec![Mat3::zeros(); 6];
+        for step in 6000..14000 {
+            let ctx = StepCtx {
+                step,
+                time: step as Real * 0.05,
+                dt: 0.05,
+                seed: 11,
+            };
+            m.advance(&ctx, &k, &mut s).unwrap();
+            if step >= 10000 {
+                for (a, x) in sxy.iter_mut().zip(&s) {
+                    *a += x[(0, 1)] / 4000.0;
+                }
+            }
+        }
+        if !coarse {
+            // (The coarse pieces of a split no longer sum to the cached length within
+            // the f32 tolerance of the check.)
+            check_all(&m);
+        }
+        (z, sig, sxy)
+    };
+    let (z1, s1, x1) = measure(false);
+    let (z2, s2, x2) = measure(true);
+    use crate::rheo::stats::{mean, sem};
+    for (name, a, b) in [
+        ("⟨Z⟩", &z1, &z2),
+        ("σ_eq", &s1, &s2),
+        ("σxy at 1e-2", &x1, &x2),
+    ] {
+        let err = (sem(a).powi(2) + sem(b).powi(2)).sqrt();
+        println!(
+            "{name}: f32 {:.4} ± {:.4}, 10-bit {:.4} ± {:.4}",
+            mean(a),
+            sem(a),
+            mean(b),
+            sem(b)
+        );
+        assert!(
+            (mean(a) - mean(b)).abs() < 4.0 * err,
+            "{name}: {} vs {} (err {err})",
+            mean(a),
+            mean(b)
+        );
+    }
+}
