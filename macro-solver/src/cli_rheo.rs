@@ -363,13 +363,33 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
                 }
             }
             write(&common.out, "startup.csv", &tr)?;
-            let low = pts.iter().find(|p| p.rate > 0.0);
+            // η0 from the linear regime: the error-weighted mean of η over the rates with
+            // Wi = γ̇ τd ≤ 0.1 (the lowest rate alone when none qualifies).
+            let mut linear: Vec<&shear::ShearPoint> = pts
+                .iter()
+                .filter(|p| p.rate > 0.0 && p.rate * tau_d <= 0.1 && p.eta_err > 0.0)
+                .collect();
+            if linear.is_empty() {
+                linear.extend(pts.iter().find(|p| p.rate > 0.0));
+            }
+            let w: f64 = linear.iter().map(|p| 1.0 / (p.eta_err * p.eta_err)).sum();
+            let eta0 = linear
+                .iter()
+                .map(|p| p.eta / (p.eta_err * p.eta_err))
+                .sum::<f64>()
+                / w;
+            let eta0_err = 1.0 / w.sqrt();
+            println!(
+                "η0 from steady shear (rates {:?}): {eta0:.1} ± {eta0_err:.1} per chain, {:.2} per entanglement",
+                linear.iter().map(|p| p.rate).collect::<Vec<_>>(),
+                eta0 / cfg.params.z0
+            );
             let summary = serde_json::json!({
                 "command": std::env::args().collect::<Vec<_>>().join(" "),
                 "tau_d": tau_d,
-                "eta0_per_chain": low.map(|p| p.eta), "eta0_per_chain_err": low.map(|p| p.eta_err),
-                "eta0_per_entanglement": low.map(|p| p.eta / cfg.params.z0),
-                "eta0_rate": low.map(|p| p.rate),
+                "eta0_per_chain": eta0, "eta0_per_chain_err": eta0_err,
+                "eta0_per_entanglement": eta0 / cfg.params.z0,
+                "eta0_rates": linear.iter().map(|p| p.rate).collect::<Vec<_>>(),
                 "z_eq": z_eq,
                 "points": pts.iter().map(|p| serde_json::json!({
                     "rate": p.rate, "wi": p.rate * tau_d, "eta": p.eta, "eta_err": p.eta_err,
