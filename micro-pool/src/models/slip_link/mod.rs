@@ -196,11 +196,20 @@ impl SlipLinkParams {
                 allowed: "must lie in [1, 200]",
             });
         }
-        if self.chains < 2 || self.chains > 60_000 {
+        if self.chains < 2 {
             return Err(MicroError::Param {
                 key: "chains",
                 value: format!("{}", self.chains),
-                allowed: "must lie in [2, 60000] (slip-links pair different chains)",
+                allowed: "must be ≥ 2 (slip-links pair different chains)",
+            });
+        }
+        // Pair tags are u16: the live pairs of a particle (≈ chains × ⟨Z⟩/2, ⟨Z⟩ ≲ Z0 + 4
+        // with room for fluctuations and flow) must stay below 65535.
+        if self.chains as Real * (self.z0 + 8.0) / 2.0 > 65_000.0 {
+            return Err(MicroError::Param {
+                key: "chains",
+                value: format!("{}", self.chains),
+                allowed: "chains × (z0 + 8)/2 must stay below 65000 (u16 slip-link pair tags per particle)",
             });
         }
         if !(self.a_create.is_finite() && self.a_create > 0.0 && self.a_create <= self.z0) {

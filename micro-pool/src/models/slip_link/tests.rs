@@ -270,6 +270,13 @@ fn params_are_checked() {
     assert!(bad.is_err(), "unknown keys are refused");
     let one: ModelParams = toml::from_str("name = \"slip-link\"\nz0 = 7\nchains = 1").unwrap();
     assert!(one.validate().is_err(), "one chain cannot pair");
+    let many: ModelParams = toml::from_str("name = \"slip-link\"\nz0 = 7\nchains = 20000").unwrap();
+    assert!(many.validate().is_err(), "too many pairs for u16 tags");
+    let eq: ModelParams = toml::from_str(
+        "name = \"slip-link\"\nz0 = 7\nchains = 100\n[equilibration]\ntime = 100\nper-template = 0",
+    )
+    .unwrap();
+    assert!(eq.validate().is_err(), "per-template 0 is refused");
 }
 
 /// Equilibrium isotropy S = I/3 within the statistical error, and ⟨Z⟩, sd(Z) against the
