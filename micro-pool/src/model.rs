@@ -114,8 +114,12 @@ pub trait MicroModel: Send {
     /// (3×3, κ_αβ = ∂v_α/∂x_β, held constant over the step) and write σ(p) at t_n + Δt
     /// in σe units, relative to the equilibrium mean, into `sigma`. Both slices have
     /// `count()` entries, in particle order.
-    fn advance(&mut self, ctx: &StepCtx, kappa: &[Mat3], sigma: &mut [Mat3])
-    -> Result<(), MicroError>;
+    fn advance(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), MicroError>;
 
     /// Zero-shear viscosity η0(p) in σe τe, as the macro scaling of SPEC §2 needs it.
     fn eta0(&self) -> Real;

@@ -59,10 +59,13 @@ impl ModelKind {
 
     /// Parse a model name; the error lists the allowed names.
     pub fn from_name(s: &str) -> Result<Self, String> {
-        Self::ALL.into_iter().find(|m| m.name() == s).ok_or_else(|| {
-            let names: Vec<_> = Self::ALL.iter().map(|m| m.name()).collect();
-            format!("unknown model `{s}` (allowed: {})", names.join(", "))
-        })
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| {
+                let names: Vec<_> = Self::ALL.iter().map(|m| m.name()).collect();
+                format!("unknown model `{s}` (allowed: {})", names.join(", "))
+            })
     }
 
     /// Whether the model carries random noise (results then depend on the seed).

@@ -12,7 +12,9 @@ pub struct InProcess {
 impl InProcess {
     /// Build the model for `count` fluid particles in equilibrium.
     pub fn new(params: &ModelParams, count: usize, seed: u64) -> Result<Self, CouplingError> {
-        Ok(InProcess { model: micro_pool::build_model(params, 0, count, seed)? })
+        Ok(InProcess {
+            model: micro_pool::build_model(params, 0, count, seed)?,
+        })
     }
 
     /// Wrap an existing model (it must hold all fluid particles).
@@ -31,7 +33,12 @@ impl Coupling for InProcess {
     fn relaxation_times(&self) -> RelaxationTimes {
         self.model.relaxation_times()
     }
-    fn step(&mut self, ctx: &StepCtx, kappa: &[Mat3], sigma: &mut [Mat3]) -> Result<(), CouplingError> {
+    fn step(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), CouplingError> {
         Ok(self.model.advance(ctx, kappa, sigma)?)
     }
     fn diagnostics(&mut self, out: &mut [Diagnostics]) -> Result<(), CouplingError> {
@@ -39,6 +46,10 @@ impl Coupling for InProcess {
         Ok(())
     }
     fn describe(&self) -> String {
-        format!("in-process {} model, {} particles", self.model.kind(), self.model.count())
+        format!(
+            "in-process {} model, {} particles",
+            self.model.kind(),
+            self.model.count()
+        )
     }
 }

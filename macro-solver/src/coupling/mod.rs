@@ -36,7 +36,12 @@ pub trait Coupling {
     /// Advance every fluid particle's micro state over [t_n, t_n + Δt] under κ_n and
     /// write σ(p)_{n+1} (σe, relative to equilibrium). Slices hold all fluid particles in
     /// index order.
-    fn step(&mut self, ctx: &StepCtx, kappa: &[Mat3], sigma: &mut [Mat3]) -> Result<(), CouplingError>;
+    fn step(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), CouplingError>;
 
     /// Molecular diagnostics of every fluid particle (on output steps).
     fn diagnostics(&mut self, out: &mut [Diagnostics]) -> Result<(), CouplingError>;

@@ -77,7 +77,13 @@ impl ConformationModel {
     /// Equilibrium state A = I for `count` particles starting at `first`.
     pub fn new(kind: ModelKind, law: Law, first: usize, count: usize) -> Self {
         let a = vec![Mat3::identity(); count * law.modes()];
-        ConformationModel { kind, law, first, count, a }
+        ConformationModel {
+            kind,
+            law,
+            first,
+            count,
+            a,
+        }
     }
 
     /// The conformation tensors (particle-major, modes inner).
@@ -134,7 +140,12 @@ impl MicroModel for ConformationModel {
             .try_for_each(|(p, ((a, k), s))| {
                 let particle = first + p;
                 if !k.iter().all(|x| x.is_finite()) {
-                    return Err(MicroError::NonFinite { model: kind, particle, step: ctx.step, what: "κ" });
+                    return Err(MicroError::NonFinite {
+                        model: kind,
+                        particle,
+                        step: ctx.step,
+                        what: "κ",
+                    });
                 }
                 let e = deformation_step(k, dt);
                 let mut stress = Mat3::zeros();
@@ -177,7 +188,10 @@ impl MicroModel for ConformationModel {
 
     fn relaxation_times(&self) -> RelaxationTimes {
         match &self.law {
-            Law::Ucm(p) => RelaxationTimes { tau_d: p.lambda, tau_r: 0.0 },
+            Law::Ucm(p) => RelaxationTimes {
+                tau_d: p.lambda,
+                tau_r: 0.0,
+            },
             Law::RoliePoly(p) => p.relaxation_times(true),
             Law::RoliePolyNonstretch(p) => p.relaxation_times(false),
         }
@@ -193,9 +207,13 @@ impl MicroModel for ConformationModel {
         let nm = self.law.modes();
         let gsum: Real = (0..nm).map(|k| self.law.modulus(k)).sum();
         for (p, d) in out.iter_mut().enumerate().take(self.count) {
-            let w = (0..nm).fold(Mat3::zeros(), |w, k| w + self.a[p * nm + k] * self.law.modulus(k))
-                / gsum;
-            *d = Diagnostics { w: sym_to_array(&w), ..Diagnostics::default() };
+            let w = (0..nm).fold(Mat3::zeros(), |w, k| {
+                w + self.a[p * nm + k] * self.law.modulus(k)
+            }) / gsum;
+            *d = Diagnostics {
+                w: sym_to_array(&w),
+                ..Diagnostics::default()
+            };
         }
     }
 
@@ -226,7 +244,10 @@ impl MicroModel for ConformationModel {
             }
             // One tensor per particle: start every mode from it.
             StatePayload::Conformation(a) if a.len() == self.count => {
-                self.a = a.iter().flat_map(|t| std::iter::repeat_n(sym_from_array(t), nm)).collect();
+                self.a = a
+                    .iter()
+                    .flat_map(|t| std::iter::repeat_n(sym_from_array(t), nm))
+                    .collect();
                 Ok(())
             }
             StatePayload::None => {

@@ -41,7 +41,11 @@ impl DumbbellParams {
         positive("lambda", self.lambda)?;
         positive("g", self.g)?;
         if self.chains == 0 {
-            return Err(MicroError::Param { key: "chains", value: "0".into(), allowed: "must be ≥ 1" });
+            return Err(MicroError::Param {
+                key: "chains",
+                value: "0".into(),
+                allowed: "must be ≥ 1",
+            });
         }
         Ok(())
     }
@@ -57,7 +61,11 @@ pub struct HookeanDumbbell {
 }
 
 fn normal3(rng: &mut crate::rng::Stream) -> Vec3 {
-    Vec3::new(StandardNormal.sample(rng), StandardNormal.sample(rng), StandardNormal.sample(rng))
+    Vec3::new(
+        StandardNormal.sample(rng),
+        StandardNormal.sample(rng),
+        StandardNormal.sample(rng),
+    )
 }
 
 impl HookeanDumbbell {
@@ -69,7 +77,13 @@ impl HookeanDumbbell {
             let mut rng = stream(seed, DOMAIN_INIT, (first + p) as u64, 0);
             qs.iter_mut().for_each(|x| *x = normal3(&mut rng));
         });
-        HookeanDumbbell { params, first, count, seed, q }
+        HookeanDumbbell {
+            params,
+            first,
+            count,
+            seed,
+            q,
+        }
     }
 
     fn conformation(qs: &[Vec3]) -> Mat3 {
@@ -87,7 +101,12 @@ impl MicroModel for HookeanDumbbell {
     fn count(&self) -> usize {
         self.count
     }
-    fn advance(&mut self, ctx: &StepCtx, kappa: &[Mat3], sigma: &mut [Mat3]) -> Result<(), MicroError> {
+    fn advance(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), MicroError> {
         check_shapes(self.count, kappa, sigma)?;
         let n = self.params.chains;
         let (first, g, seed) = (self.first, self.params.g, self.seed);
@@ -120,7 +139,10 @@ impl MicroModel for HookeanDumbbell {
         self.params.g * self.params.lambda
     }
     fn relaxation_times(&self) -> RelaxationTimes {
-        RelaxationTimes { tau_d: self.params.lambda, tau_r: 0.0 }
+        RelaxationTimes {
+            tau_d: self.params.lambda,
+            tau_r: 0.0,
+        }
     }
     fn stress(&self, sigma: &mut [Mat3]) {
         let n = self.params.chains;
@@ -131,12 +153,24 @@ impl MicroModel for HookeanDumbbell {
     fn diagnostics(&self, out: &mut [Diagnostics]) {
         let n = self.params.chains;
         for (d, qs) in out.iter_mut().zip(self.q.chunks(n)) {
-            *d = Diagnostics { w: sym_to_array(&Self::conformation(qs)), ..Diagnostics::default() };
+            *d = Diagnostics {
+                w: sym_to_array(&Self::conformation(qs)),
+                ..Diagnostics::default()
+            };
         }
     }
     fn export_state(&self) -> ModelState {
-        let flat: Vec<u8> = self.q.iter().flat_map(|x| x.iter().flat_map(|c| c.to_le_bytes())).collect();
-        ModelState { model: ModelKind::HookeanDumbbell, first: self.first, count: self.count, payload: StatePayload::Native(flat) }
+        let flat: Vec<u8> = self
+            .q
+            .iter()
+            .flat_map(|x| x.iter().flat_map(|c| c.to_le_bytes()))
+            .collect();
+        ModelState {
+            model: ModelKind::HookeanDumbbell,
+            first: self.first,
+            count: self.count,
+            payload: StatePayload::Native(flat),
+        }
     }
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
         match (&state.payload, state.model) {

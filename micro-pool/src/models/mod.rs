@@ -74,12 +74,21 @@ impl ModelParams {
     pub fn relaxation_times(&self) -> crate::model::RelaxationTimes {
         use crate::model::RelaxationTimes as R;
         match self {
-            ModelParams::Newtonian(_) => R { tau_d: 0.0, tau_r: 0.0 },
-            ModelParams::OldroydB(p) | ModelParams::Ucm(p) => R { tau_d: p.lambda, tau_r: 0.0 },
+            ModelParams::Newtonian(_) => R {
+                tau_d: 0.0,
+                tau_r: 0.0,
+            },
+            ModelParams::OldroydB(p) | ModelParams::Ucm(p) => R {
+                tau_d: p.lambda,
+                tau_r: 0.0,
+            },
             ModelParams::RoliePoly(p) => p.relaxation_times(true),
             ModelParams::RoliePolyNonstretch(p) => p.relaxation_times(false),
             ModelParams::SlipLink(p) => p.relaxation_times(),
-            ModelParams::HookeanDumbbell(p) => R { tau_d: p.lambda, tau_r: 0.0 },
+            ModelParams::HookeanDumbbell(p) => R {
+                tau_d: p.lambda,
+                tau_r: 0.0,
+            },
         }
     }
 }
@@ -119,9 +128,12 @@ pub fn build_model(
             count,
         )),
         ModelParams::SlipLink(p) => slip_link::build(p, first, count, seed)?,
-        ModelParams::HookeanDumbbell(p) => {
-            Box::new(hookean_dumbbell::HookeanDumbbell::new(p.clone(), first, count, seed))
-        }
+        ModelParams::HookeanDumbbell(p) => Box::new(hookean_dumbbell::HookeanDumbbell::new(
+            p.clone(),
+            first,
+            count,
+            seed,
+        )),
     })
 }
 
@@ -130,6 +142,10 @@ pub(crate) fn positive(key: &'static str, v: Real) -> Result<(), MicroError> {
     if v.is_finite() && v > 0.0 {
         Ok(())
     } else {
-        Err(MicroError::Param { key, value: format!("{v}"), allowed: "must be a finite number > 0" })
+        Err(MicroError::Param {
+            key,
+            value: format!("{v}"),
+            allowed: "must be a finite number > 0",
+        })
     }
 }

@@ -46,7 +46,12 @@ pub struct Newtonian {
 impl Newtonian {
     /// A Newtonian model for particles `first .. first + count`.
     pub fn new(params: NewtonianParams, first: usize, count: usize) -> Self {
-        Newtonian { params, first, count, last: vec![Mat3::zeros(); count] }
+        Newtonian {
+            params,
+            first,
+            count,
+            last: vec![Mat3::zeros(); count],
+        }
     }
 }
 
@@ -60,7 +65,12 @@ impl MicroModel for Newtonian {
     fn count(&self) -> usize {
         self.count
     }
-    fn advance(&mut self, ctx: &StepCtx, kappa: &[Mat3], sigma: &mut [Mat3]) -> Result<(), MicroError> {
+    fn advance(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), MicroError> {
         check_shapes(self.count, kappa, sigma)?;
         for (p, (k, s)) in kappa.iter().zip(sigma.iter_mut()).enumerate() {
             if !k.iter().all(|x| x.is_finite()) {
@@ -80,20 +90,33 @@ impl MicroModel for Newtonian {
         self.params.eta0
     }
     fn relaxation_times(&self) -> RelaxationTimes {
-        RelaxationTimes { tau_d: 0.0, tau_r: 0.0 }
+        RelaxationTimes {
+            tau_d: 0.0,
+            tau_r: 0.0,
+        }
     }
     fn stress(&self, sigma: &mut [Mat3]) {
         sigma[..self.count].copy_from_slice(&self.last);
     }
     fn diagnostics(&self, out: &mut [Diagnostics]) {
-        out.iter_mut().take(self.count).for_each(|d| *d = Diagnostics::default());
+        out.iter_mut()
+            .take(self.count)
+            .for_each(|d| *d = Diagnostics::default());
     }
     fn export_state(&self) -> ModelState {
-        ModelState { model: ModelKind::Newtonian, first: self.first, count: self.count, payload: StatePayload::None }
+        ModelState {
+            model: ModelKind::Newtonian,
+            first: self.first,
+            count: self.count,
+            payload: StatePayload::None,
+        }
     }
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
         if state.count != self.count {
-            return Err(MicroError::Import(format!("state holds {} particles, model {}", state.count, self.count)));
+            return Err(MicroError::Import(format!(
+                "state holds {} particles, model {}",
+                state.count, self.count
+            )));
         }
         Ok(())
     }

@@ -91,7 +91,10 @@ impl RoliePolyParams {
             .iter()
             .max_by(|a, b| a.tau_d.total_cmp(&b.tau_d))
             .expect("validated: at least one mode");
-        RelaxationTimes { tau_d: m.tau_d, tau_r: if stretch { m.tau_r } else { 0.0 } }
+        RelaxationTimes {
+            tau_d: m.tau_d,
+            tau_r: if stretch { m.tau_r } else { 0.0 },
+        }
     }
 
     /// The non-convective part of dA/dt for mode `m`, with stretch.

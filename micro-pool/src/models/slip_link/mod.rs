@@ -32,7 +32,10 @@ impl SlipLinkParams {
     }
     /// Relaxation times.
     pub fn relaxation_times(&self) -> RelaxationTimes {
-        RelaxationTimes { tau_d: Real::NAN, tau_r: self.z0 * self.z0 }
+        RelaxationTimes {
+            tau_d: Real::NAN,
+            tau_r: self.z0 * self.z0,
+        }
     }
 }
 
@@ -43,5 +46,9 @@ pub fn build(
     _count: usize,
     _seed: u64,
 ) -> Result<Box<dyn MicroModel>, MicroError> {
-    Err(MicroError::Param { key: "name", value: "slip-link".into(), allowed: "the slip-link model is not implemented yet" })
+    Err(MicroError::Param {
+        key: "name",
+        value: "slip-link".into(),
+        allowed: "the slip-link model is not implemented yet",
+    })
 }
