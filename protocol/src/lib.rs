@@ -5,7 +5,16 @@
 //! layout and meaning.
 #![warn(missing_docs)]
 
+use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
+
+pub mod names;
+pub mod run;
+pub mod wire;
+
+pub use names::{Channel, PREFIX_ENV, PROJECT_PREFIX, Role, node_name, run_of_name, service_name};
+pub use run::{RUN_FILE, RunFileError, RunId, RunInfo, checkpoint_path, model_file_name};
+pub use wire::*;
 
 /// Number of bins of the entanglement density along the chain, n(s/L) (SPEC §4.1, M = 25).
 pub const NS_BINS: usize = 25;
@@ -68,6 +77,11 @@ impl ModelKind {
             })
     }
 
+    /// The model with wire code `code`, if any.
+    pub fn from_code(code: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| *m as u32 == code)
+    }
+
     /// Whether the model carries random noise (results then depend on the seed).
     pub fn is_stochastic(self) -> bool {
         matches!(self, ModelKind::SlipLink | ModelKind::HookeanDumbbell)
@@ -84,7 +98,8 @@ impl std::fmt::Display for ModelKind {
 ///
 /// Conformation-tensor models fill `w` with their conformation tensor A and leave the
 /// chain-only fields at zero.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, ZeroCopySend)]
+#[type_name("mss::Diagnostics/1")]
 #[repr(C)]
 pub struct Diagnostics {
     /// Mean number of slip-links per chain, Z̄.

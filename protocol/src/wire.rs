@@ -1,0 +1,340 @@
+//! Payloads and headers of the shared-memory services (see [`crate::Channel`]).
+//!
+//! Every type is `#[repr(C)]`, `Copy`, without pointers, with a stable `type_name`, so
+//! two binaries built from this crate agree on it. Enumerations travel as `u32` codes
+//! (a foreign bit pattern is then a checked error, never undefined behaviour).
+
+use crate::ModelKind;
+use crate::run::RunId;
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Version of this wire protocol; a worker of another version is refused at registration.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// A 3×3 tensor, row-major: `m[r][c]`. For κ, `m[0][1]` = ∂v_x/∂y (κ_αβ = ∂v_α/∂x_β);
+/// a 2D flow has a zero z row and column.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("mss::Tensor3/1")]
+#[repr(C)]
+pub struct Tensor3 {
+    /// Rows.
+    pub m: [[f64; 3]; 3],
+}
+
+/// κ of one fluid particle (the κ slice holds all fluid particles in index order).
+pub type Kappa = Tensor3;
+/// σ(p) of one fluid particle, σe units, relative to equilibrium.
+pub type Stress = Tensor3;
+
+/// The header of every κ, σ(p) and diagnostics sample.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("mss::StepHeader/1")]
+#[repr(C)]
+pub struct StepHeader {
+    /// The run (a sample of another run is refused).
+    pub run_id: u64,
+    /// Macro step n: κ_n in, σ(p)_{n+1} out.
+    pub step: u64,
+    /// t_n (τe).
+    pub time: f64,
+    /// Δt of the step (τe).
+    pub dt: f64,
+    /// Run seed, with particle and step the key of every random stream.
+    pub seed: u64,
+    /// First global particle index of the slice.
+    pub first: u64,
+    /// Number of particles in the slice.
+    pub count: u64,
+    /// Nanoseconds the worker spent in the model (σ and diagnostics; 0 on κ).
+    pub compute_ns: u64,
+    /// Model epoch: incremented by every swap.
+    pub epoch: u32,
+    /// Index of the worker that sent it (`u32::MAX` on κ, which the macro sends).
+    pub worker: u32,
+}
+
+impl StepHeader {
+    /// The header value of `worker` on κ samples.
+    pub const FROM_MACRO: u32 = u32::MAX;
+}
+
+/// Capability bits a worker announces at registration.
+pub mod caps {
+    /// Answers diagnostics requests.
+    pub const DIAGNOSTICS: u32 = 1;
+    /// Writes checkpoints of its range.
+    pub const CHECKPOINT: u32 = 2;
+    /// Swaps its model at an epoch change.
+    pub const SWAP: u32 = 4;
+    /// Everything this version of the worker does.
+    pub const ALL: u32 = DIAGNOSTICS | CHECKPOINT | SWAP;
+}
+
+/// Kinds of [`ControlMsg`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ControlKind {
+    /// Take the particle range `first .. first + count` as worker `worker`.
+    Assign = 1,
+    /// Refuse a registration (the run has all its workers, or a mismatch).
+    Reject = 2,
+    /// Write the state of the range to the checkpoint file of `step`.
+    Checkpoint = 3,
+    /// Rebuild the model from the parameter file of epoch `epoch`, carrying the state.
+    Swap = 4,
+    /// Publish the diagnostics of the range (for output step `step`).
+    Diagnostics = 5,
+    /// Exit cleanly.
+    Shutdown = 6,
+}
+
+impl ControlKind {
+    /// The kind with code `c`.
+    pub fn from_code(c: u32) -> Option<Self> {
+        use ControlKind::*;
+        [Assign, Reject, Checkpoint, Swap, Diagnostics, Shutdown]
+            .into_iter()
+            .find(|k| *k as u32 == c)
+    }
+}
+
+/// A control message, macro → workers. Every worker receives every message; `target`
+/// names the worker it is for (its registration tag), or 0 for all.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("mss::ControlMsg/1")]
+#[repr(C)]
+pub struct ControlMsg {
+    /// The run.
+    pub run_id: u64,
+    /// Registration tag of the addressed worker; 0 addresses all workers.
+    pub target: u64,
+    /// [`ControlKind`] code.
+    pub kind: u32,
+    /// Worker index given by `Assign`.
+    pub worker: u32,
+    /// Model epoch (Assign: the current one; Swap: the new one).
+    pub epoch: u32,
+    /// Reject: the reason code ([`RejectReason`]).
+    pub reason: u32,
+    /// Checkpoint / Diagnostics: the step; Assign: the next step the macro will send.
+    pub step: u64,
+    /// Assign: first particle of the range.
+    pub first: u64,
+    /// Assign: number of particles of the range.
+    pub count: u64,
+    /// Assign: total number of fluid particles (the length of every κ slice).
+    pub particles: u64,
+    /// Assign: run seed.
+    pub seed: u64,
+    /// Assign: the macro's iceoryx2 node id, which the worker watches for the macro's death.
+    pub macro_node: u128,
+}
+
+impl ControlMsg {
+    /// A message of `kind` with every other field zero.
+    pub fn new(run: RunId, kind: ControlKind, target: u64) -> Self {
+        ControlMsg {
+            run_id: run.0,
+            target,
+            kind: kind as u32,
+            worker: 0,
+            epoch: 0,
+            reason: 0,
+            step: 0,
+            first: 0,
+            count: 0,
+            particles: 0,
+            seed: 0,
+            macro_node: 0,
+        }
+    }
+
+    /// Whether a worker with registration tag `tag` must act on it.
+    pub fn is_for(&self, tag: u64) -> bool {
+        self.target == 0 || self.target == tag
+    }
+}
+
+/// Why a registration was refused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum RejectReason {
+    /// The run already has all its workers.
+    Full = 1,
+    /// The worker speaks another protocol version.
+    ProtocolVersion = 2,
+    /// The worker carries another model than the run.
+    Model = 3,
+    /// The worker lacks a capability the run needs.
+    Capabilities = 4,
+}
+
+impl RejectReason {
+    /// The reason with code `c`, or `None`.
+    pub fn from_code(c: u32) -> Option<Self> {
+        use RejectReason::*;
+        [Full, ProtocolVersion, Model, Capabilities]
+            .into_iter()
+            .find(|k| *k as u32 == c)
+    }
+}
+
+impl std::fmt::Display for RejectReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            RejectReason::Full => "the run already has all its workers",
+            RejectReason::ProtocolVersion => "protocol version mismatch",
+            RejectReason::Model => "model mismatch",
+            RejectReason::Capabilities => "missing capabilities",
+        })
+    }
+}
+
+/// Kinds of [`WorkerMsg`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum WorkerMsgKind {
+    /// A new worker announces itself (model, capabilities, protocol version, pid).
+    Register = 1,
+    /// The worker built its model for the assigned range and waits for κ.
+    Ready = 2,
+    /// A checkpoint or swap is done (`step` / `epoch` say which).
+    Ack = 3,
+    /// The worker failed; `text` says why. It exits after sending this.
+    Error = 4,
+}
+
+impl WorkerMsgKind {
+    /// The kind with code `c`.
+    pub fn from_code(c: u32) -> Option<Self> {
+        use WorkerMsgKind::*;
+        [Register, Ready, Ack, Error]
+            .into_iter()
+            .find(|k| *k as u32 == c)
+    }
+}
+
+/// Length of the text of a [`WorkerMsg`] (UTF-8, zero padded).
+pub const TEXT_LEN: usize = 480;
+
+/// A message, worker → macro.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("mss::WorkerMsg/1")]
+#[repr(C)]
+pub struct WorkerMsg {
+    /// The run.
+    pub run_id: u64,
+    /// Registration tag: unique per worker process (pid and start time).
+    pub tag: u64,
+    /// The step the message refers to (Ack of a checkpoint, Error).
+    pub step: u64,
+    /// [`WorkerMsgKind`] code.
+    pub kind: u32,
+    /// [`PROTOCOL_VERSION`] of the worker.
+    pub protocol_version: u32,
+    /// [`ModelKind`] code of the worker's model.
+    pub model: u32,
+    /// [`caps`] bits.
+    pub capabilities: u32,
+    /// Process id of the worker.
+    pub pid: u32,
+    /// The slot a spawned worker was started for (`u32::MAX`: hand-started, any slot).
+    pub slot: u32,
+    /// Worker index (after Assign).
+    pub worker: u32,
+    /// Model epoch the message refers to.
+    pub epoch: u32,
+    /// Which [`ControlKind`] an Ack answers.
+    pub acked: u32,
+    /// Length of `text` in bytes.
+    pub text_len: u32,
+    /// Error text (UTF-8).
+    pub text: [u8; TEXT_LEN],
+}
+
+impl WorkerMsg {
+    /// The slot value of a hand-started worker.
+    pub const ANY_SLOT: u32 = u32::MAX;
+
+    /// A message of `kind` from worker `tag`, other fields zero.
+    pub fn new(run: RunId, kind: WorkerMsgKind, tag: u64) -> Self {
+        WorkerMsg {
+            run_id: run.0,
+            tag,
+            step: 0,
+            kind: kind as u32,
+            protocol_version: PROTOCOL_VERSION,
+            model: 0,
+            capabilities: 0,
+            pid: std::process::id(),
+            slot: Self::ANY_SLOT,
+            worker: 0,
+            epoch: 0,
+            acked: 0,
+            text_len: 0,
+            text: [0; TEXT_LEN],
+        }
+    }
+
+    /// Set the text, cut at a character boundary to fit.
+    pub fn with_text(mut self, text: &str) -> Self {
+        let mut end = text.len().min(TEXT_LEN);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.text[..end].copy_from_slice(&text.as_bytes()[..end]);
+        self.text_len = end as u32;
+        self
+    }
+
+    /// The text.
+    pub fn text(&self) -> String {
+        let n = (self.text_len as usize).min(TEXT_LEN);
+        String::from_utf8_lossy(&self.text[..n]).into_owned()
+    }
+
+    /// The worker's model, if the code is known.
+    pub fn model(&self) -> Option<ModelKind> {
+        ModelKind::from_code(self.model)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layouts_are_stable() {
+        assert_eq!(std::mem::size_of::<Tensor3>(), 72);
+        assert_eq!(std::mem::size_of::<StepHeader>(), 72);
+        assert_eq!(
+            std::mem::align_of::<ControlMsg>(),
+            std::mem::align_of::<u128>()
+        );
+        for k in [
+            ControlKind::Assign,
+            ControlKind::Shutdown,
+            ControlKind::Swap,
+        ] {
+            assert_eq!(ControlKind::from_code(k as u32), Some(k));
+        }
+        assert_eq!(ControlKind::from_code(99), None);
+        for m in ModelKind::ALL {
+            assert_eq!(ModelKind::from_code(m as u32), Some(m));
+        }
+    }
+
+    #[test]
+    fn text_is_cut_on_a_char_boundary() {
+        let long = "σ".repeat(TEXT_LEN);
+        let m = WorkerMsg::new(RunId(1), WorkerMsgKind::Error, 3).with_text(&long);
+        assert!(m.text_len as usize <= TEXT_LEN);
+        assert!(m.text().chars().all(|c| c == 'σ'));
+        assert_eq!(
+            WorkerMsg::new(RunId(1), WorkerMsgKind::Error, 3)
+                .with_text("ab")
+                .text(),
+            "ab"
+        );
+    }
+}
