@@ -2,4 +2,6 @@
 //! (SPEC §2), coupled to micro models through [`coupling::Coupling`].
 #![warn(missing_docs)]
 
+pub mod bench_coupling;
 pub mod coupling;
+pub mod services;

@@ -6,10 +6,12 @@
 //! code runs in-process (tests, bulk rheology, `--workers 0`) and inside micro workers.
 #![warn(missing_docs)]
 
+pub mod ipc;
 pub mod math;
 pub mod model;
 pub mod models;
 pub mod rng;
+pub mod worker;
 
 pub use model::{MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx};
 pub use models::{ModelParams, build_model};

@@ -27,7 +27,7 @@ pub type Kappa = Tensor3;
 pub type Stress = Tensor3;
 
 /// The header of every κ, σ(p) and diagnostics sample.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("mss::StepHeader/1")]
 #[repr(C)]
 pub struct StepHeader {
@@ -236,6 +236,8 @@ pub struct WorkerMsg {
     pub model: u32,
     /// [`caps`] bits.
     pub capabilities: u32,
+    /// The worker's iceoryx2 node id (the macro watches it for the worker's death).
+    pub node: u128,
     /// Process id of the worker.
     pub pid: u32,
     /// The slot a spawned worker was started for (`u32::MAX`: hand-started, any slot).
@@ -266,6 +268,7 @@ impl WorkerMsg {
             protocol_version: PROTOCOL_VERSION,
             model: 0,
             capabilities: 0,
+            node: 0,
             pid: std::process::id(),
             slot: Self::ANY_SLOT,
             worker: 0,

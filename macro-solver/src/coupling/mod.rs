@@ -4,8 +4,10 @@
 //! (tests, bulk rheology, `--workers 0`, Newtonian scenes); the iceoryx2 pool runs it in
 //! micro-worker processes. The solver only sees [`Coupling`].
 
+pub mod iceoryx;
 mod inprocess;
 
+pub use iceoryx::{IceoryxPool, PoolOptions, WorkerSource};
 pub use inprocess::InProcess;
 
 use micro_pool::math::{Mat3, Real};

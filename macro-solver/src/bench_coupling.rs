@@ -1,0 +1,265 @@
+//! `mss bench coupling`: the per-step cost of the iceoryx2 exchange, next to the micro
+//! compute time of the same steps, so the coupling's share of a step is visible.
+//!
+//! The macro side drives the pool with a synthetic channel-like κ field (a Poiseuille
+//! shear profile across the particle index plus a small oscillating extension), so the
+//! figures do not depend on the SPH solver. Per step: round trip = loan κ → last σ(p)
+//! copied in; worker compute = the slowest worker's time inside its model (measured in
+//! the worker, sent in the σ header); coupling = round trip − worker compute.
+
+use crate::coupling::{Coupling, CouplingError, IceoryxPool, InProcess, PoolOptions, WorkerSource};
+use micro_pool::math::{Mat3, Real};
+use micro_pool::models::{
+    hookean_dumbbell::DumbbellParams, newtonian::NewtonianParams, ucm::UcmParams,
+};
+use micro_pool::{ModelParams, StepCtx};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// Arguments of `mss bench coupling`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Fluid particles (3304: the quickstart channel).
+    #[arg(long, default_value_t = 3304)]
+    pub particles: usize,
+    /// Worker counts to measure, comma separated (0: in-process only).
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    pub workers: Vec<usize>,
+    /// Wait for K hand-started workers (`micro-worker --run-dir RUN_DIR`) instead.
+    #[arg(long, value_name = "K")]
+    pub external_workers: Option<usize>,
+    /// Measured steps per repeat.
+    #[arg(long, default_value_t = 400)]
+    pub steps: u64,
+    /// Unmeasured steps before each repeat.
+    #[arg(long, default_value_t = 50)]
+    pub warmup: u64,
+    /// Repeats (the figures are medians over all measured steps of all repeats).
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Model: oldroyd-b, hookean-dumbbell or newtonian (transport only).
+    #[arg(long, default_value = "oldroyd-b")]
+    pub model: String,
+    /// Time step Δt (τe).
+    #[arg(long, default_value_t = 1e-3)]
+    pub dt: Real,
+    /// Run seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// SPH step time (µs) the coupling share is taken against (the target for
+    /// 3304 particles is ~2 ms); measured once the solver lands.
+    #[arg(long, default_value_t = 2000.0)]
+    pub sph_us: f64,
+    /// Run directory (default: a fresh one under the system temp dir).
+    #[arg(long)]
+    pub run_dir: Option<PathBuf>,
+    /// Worker binary (default: this `mss`).
+    #[arg(long)]
+    pub worker_exe: Option<PathBuf>,
+    /// Print a hash of every σ(p) bit of every step (determinism checks) per configuration.
+    #[arg(long)]
+    pub checksum: bool,
+}
+
+/// The synthetic κ of particle `i` of `n` at time `t`: shear γ̇(y) = 4 (1 − 2y) with
+/// y = (i + ½)/n across the channel, plus a ±0.2 extension oscillating in time.
+pub fn synthetic_kappa(i: usize, n: usize, t: Real) -> Mat3 {
+    let y = (i as Real + 0.5) / n as Real;
+    let e = 0.2 * (6.0 * t).sin();
+    let mut k = Mat3::zeros();
+    k[(0, 1)] = 4.0 * (1.0 - 2.0 * y);
+    k[(0, 0)] = e;
+    k[(1, 1)] = -e;
+    k
+}
+
+/// Model parameters by name, for the benchmark and the tests.
+pub fn bench_params(model: &str) -> anyhow::Result<ModelParams> {
+    Ok(match model {
+        "oldroyd-b" => ModelParams::OldroydB(UcmParams {
+            lambda: 1.0,
+            g: 1.0,
+        }),
+        "hookean-dumbbell" => ModelParams::HookeanDumbbell(DumbbellParams {
+            lambda: 1.0,
+            g: 1.0,
+            chains: 64,
+        }),
+        "newtonian" => ModelParams::Newtonian(NewtonianParams { eta0: 1.0 }),
+        other => {
+            anyhow::bail!("bench model `{other}`: allowed oldroyd-b, hookean-dumbbell, newtonian")
+        }
+    })
+}
+
+/// FNV-1a over the bits of a stress field, chained over steps.
+pub fn hash_sigma(mut h: u64, sigma: &[Mat3]) -> u64 {
+    for m in sigma {
+        for x in m.iter() {
+            for b in x.to_bits().to_le_bytes() {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0000_0100_0000_01B3);
+            }
+        }
+    }
+    h
+}
+
+/// FNV-1a offset basis.
+pub const HASH_START: u64 = 0xCBF2_9CE4_8422_2325;
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+struct Figures {
+    round_trip: f64,
+    compute: f64,
+    coupling: f64,
+    hash: u64,
+}
+
+fn drive<C: Coupling>(
+    c: &mut C,
+    args: &Args,
+    pool_timing: impl Fn(&C) -> Option<(Duration, Duration)>,
+) -> Result<Figures, CouplingError> {
+    let n = args.particles;
+    let mut kappa = vec![Mat3::zeros(); n];
+    let mut sigma = vec![Mat3::zeros(); n];
+    let (mut rt, mut comp, mut coup) = (Vec::new(), Vec::new(), Vec::new());
+    let mut hash = HASH_START;
+    let mut step = 0u64;
+    for _ in 0..args.repeats.max(1) {
+        for s in 0..args.warmup + args.steps {
+            let t = step as Real * args.dt;
+            kappa
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, k)| *k = synthetic_kappa(i, n, t));
+            let ctx = StepCtx {
+                step,
+                time: t,
+                dt: args.dt,
+                seed: args.seed,
+            };
+            let t0 = Instant::now();
+            c.step(&ctx, &kappa, &mut sigma)?;
+            let wall = t0.elapsed();
+            hash = hash_sigma(hash, &sigma);
+            if s >= args.warmup {
+                let (round_trip, compute) = pool_timing(c).unwrap_or((wall, wall));
+                rt.push(round_trip.as_secs_f64() * 1e6);
+                comp.push(compute.as_secs_f64() * 1e6);
+                coup.push(round_trip.saturating_sub(compute).as_secs_f64() * 1e6);
+            }
+            step += 1;
+        }
+    }
+    Ok(Figures {
+        round_trip: median(&mut rt),
+        compute: median(&mut comp),
+        coupling: median(&mut coup),
+        hash,
+    })
+}
+
+/// Run the benchmark and print its table.
+pub fn run(args: &Args) -> anyhow::Result<()> {
+    let params = bench_params(&args.model)?;
+    let n = args.particles;
+    let base_dir = args.run_dir.clone().unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("mss-bench-coupling-{}", std::process::id()))
+    });
+    println!(
+        "coupling benchmark: {} model, {n} particles, {} steps x {} repeats after {} warm-up steps; medians over all measured steps",
+        params.kind(),
+        args.steps,
+        args.repeats.max(1),
+        args.warmup
+    );
+    let mut inproc = InProcess::new(&params, n, args.seed)?;
+    let f0 = drive(&mut inproc, args, |_| None)?;
+    println!(
+        "in-process micro step ({} threads): {:9.1} µs",
+        rayon::current_num_threads(),
+        f0.round_trip
+    );
+    if args.checksum {
+        println!("sigma-hash workers=0 {:016x}", f0.hash);
+    }
+    let configs: Vec<WorkerSource> = match args.external_workers {
+        Some(k) => vec![WorkerSource::External { count: k }],
+        None => args
+            .workers
+            .iter()
+            .filter(|w| **w > 0)
+            .map(|&count| WorkerSource::Spawn {
+                count,
+                exe: args.worker_exe.clone(),
+                threads: None,
+            })
+            .collect(),
+    };
+    if !configs.is_empty() {
+        println!(
+            "{:>8} {:>14} {:>17} {:>12} {:>24}",
+            "workers",
+            "round trip µs",
+            "worker compute µs",
+            "coupling µs",
+            "coupling share of step"
+        );
+    }
+    for (ci, source) in configs.into_iter().enumerate() {
+        let count = match &source {
+            WorkerSource::Spawn { count, .. } | WorkerSource::External { count } => *count,
+        };
+        let run_dir = if args.external_workers.is_some() {
+            base_dir.clone()
+        } else {
+            base_dir.join(format!("w{count}-{ci}"))
+        };
+        if args.external_workers.is_some() {
+            println!(
+                "waiting for {count} workers: start them with `micro-worker --run-dir {}`",
+                run_dir.display()
+            );
+        }
+        let mut opts = PoolOptions::spawn(count, &run_dir);
+        opts.workers = source;
+        let mut pool = IceoryxPool::launch(&params, n, args.seed, opts)?;
+        println!("# {}", pool.describe());
+        let f = drive(&mut pool, args, |p| {
+            let t = p.last_timing();
+            Some((t.round_trip, t.max_compute))
+        })?;
+        pool.shutdown()?;
+        let step = args.sph_us + f.compute + f.coupling;
+        println!(
+            "{:>8} {:>14.1} {:>17.1} {:>12.1} {:>22.2} %",
+            count,
+            f.round_trip,
+            f.compute,
+            f.coupling,
+            100.0 * f.coupling / step
+        );
+        if args.checksum {
+            println!("sigma-hash workers={count} {:016x}", f.hash);
+        }
+    }
+    println!(
+        "share = coupling / (SPH {:.0} µs [target, not measured here] + worker compute + coupling); targets: round trip overhead ≤ 100 µs, share ≤ 5 %",
+        args.sph_us
+    );
+    Ok(())
+}

@@ -1,0 +1,1017 @@
+//! The iceoryx2 coupling backend: micro models run in worker processes, in lock-step.
+//!
+//! Per step the macro loans one κ slice holding every fluid particle, sends it and
+//! notifies the workers; each worker advances its contiguous range and sends σ(p) of
+//! that range back with a notification; the macro blocks on its listener (never spins)
+//! until every range of the step is in. Every reply's header is checked (run, step,
+//! epoch, range, length): a mismatch is an error, never used. Spawned workers are
+//! watched through `waitpid` every tick, every worker through iceoryx2's node list, so a
+//! killed worker stops the run within a second with an error that names it and the step.
+
+use super::{Coupling, CouplingError};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use micro_pool::ipc::{self, EVENT_DEAD, Ipc, Liveness, Mode, Services, iox};
+use micro_pool::math::{Mat3, Real};
+use micro_pool::{Diagnostics, ModelKind, ModelParams, RelaxationTimes, StepCtx};
+use protocol::{
+    ControlKind, ControlMsg, Kappa, PROTOCOL_VERSION, RejectReason, Role, RunId, RunInfo,
+    StepHeader, Stress, WorkerMsg, WorkerMsgKind,
+};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// How often the macro checks on its workers while it waits.
+const TICK: Duration = Duration::from_millis(100);
+/// How often the node list is read (external workers, and a second opinion on spawned ones).
+const NODE_CHECK: Duration = Duration::from_millis(500);
+/// How long workers get to exit after `Shutdown` before they are killed.
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(5);
+
+/// Where the workers come from.
+#[derive(Debug, Clone)]
+pub enum WorkerSource {
+    /// Spawn `count` worker processes.
+    Spawn {
+        /// Number of workers (≥ 1).
+        count: usize,
+        /// The binary to start: an `mss` (run as `mss worker ...`) or a `micro-worker`.
+        /// Default: this process's own executable.
+        exe: Option<PathBuf>,
+        /// Model threads per worker (default: the cores divided among the workers).
+        threads: Option<usize>,
+    },
+    /// Wait for `count` hand-started `micro-worker --run-dir RUN_DIR` processes.
+    External {
+        /// Number of workers (≥ 1).
+        count: usize,
+    },
+}
+
+impl WorkerSource {
+    fn count(&self) -> usize {
+        match self {
+            WorkerSource::Spawn { count, .. } | WorkerSource::External { count } => *count,
+        }
+    }
+}
+
+/// Options of [`IceoryxPool::launch`].
+#[derive(Debug, Clone)]
+pub struct PoolOptions {
+    /// The workers.
+    pub workers: WorkerSource,
+    /// The run directory: run.json, the model files and the worker logs go there.
+    pub run_dir: PathBuf,
+    /// iceoryx2 prefix (default: `$MSS_IPC_PREFIX`, else the project prefix).
+    pub prefix: Option<String>,
+    /// How long workers get to register and build their models.
+    pub register_timeout: Duration,
+    /// How long one step may take before the run stops (a hung worker).
+    pub step_timeout: Duration,
+}
+
+impl PoolOptions {
+    /// Spawn `count` workers of this executable, with default timeouts.
+    pub fn spawn(count: usize, run_dir: impl Into<PathBuf>) -> Self {
+        PoolOptions {
+            workers: WorkerSource::Spawn {
+                count,
+                exe: None,
+                threads: None,
+            },
+            run_dir: run_dir.into(),
+            prefix: None,
+            register_timeout: Duration::from_secs(60),
+            step_timeout: Duration::from_secs(600),
+        }
+    }
+}
+
+/// The number of workers that suits this machine: one per core (the macro's own SPH
+/// step and the workers' micro step alternate, so they do not compete for cores).
+pub fn default_worker_count() -> usize {
+    std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .clamp(1, 16)
+}
+
+/// A worker of the pool, as the log and error messages name it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WorkerInfo {
+    /// Worker index (its slot).
+    pub index: usize,
+    /// Process id.
+    pub pid: u32,
+    /// First particle of its range.
+    pub first: usize,
+    /// Number of particles.
+    pub count: usize,
+    /// Started by hand.
+    pub external: bool,
+}
+
+impl std::fmt::Display for WorkerInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "worker {} (pid {}, particles {}..{})",
+            self.index,
+            self.pid,
+            self.first,
+            self.first + self.count
+        )
+    }
+}
+
+/// Timing of the last step, as the coupling benchmark reads it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StepTiming {
+    /// From loaning κ to the last σ(p) copied in.
+    pub round_trip: Duration,
+    /// The slowest worker's time in its model.
+    pub max_compute: Duration,
+}
+
+struct Slot {
+    first: usize,
+    count: usize,
+    tag: u64,
+    pid: u32,
+    node: u128,
+    ready: bool,
+    registered: bool,
+    child: Option<Child>,
+    log: Option<PathBuf>,
+}
+
+impl Slot {
+    fn info(&self, index: usize) -> WorkerInfo {
+        WorkerInfo {
+            index,
+            pid: self.pid,
+            first: self.first,
+            count: self.count,
+            external: self.child.is_none(),
+        }
+    }
+}
+
+/// The micro model of all fluid particles, carried by worker processes over iceoryx2.
+pub struct IceoryxPool {
+    // Ports first, then services, then the node: fields drop in declaration order.
+    kappa_pub: Publisher<Ipc, [Kappa], StepHeader>,
+    control_pub: Publisher<Ipc, ControlMsg, ()>,
+    sigma_sub: Subscriber<Ipc, [Stress], StepHeader>,
+    diag_sub: Subscriber<Ipc, [Diagnostics], StepHeader>,
+    msg_sub: Subscriber<Ipc, WorkerMsg, ()>,
+    wake_workers: Notifier<Ipc>,
+    wake_me: Listener<Ipc>,
+    _services: Services,
+    node: Node<Ipc>,
+    config: Config,
+    run: RunId,
+    run_dir: PathBuf,
+    prefix: String,
+    params: ModelParams,
+    particles: usize,
+    seed: u64,
+    epoch: u32,
+    slots: Vec<Slot>,
+    received: Vec<bool>,
+    last_node_check: Instant,
+    step_timeout: Duration,
+    timing: StepTiming,
+    failed: Option<String>,
+    shut_down: bool,
+}
+
+fn err(msg: impl Into<String>) -> CouplingError {
+    CouplingError::Transport(msg.into())
+}
+
+impl From<ipc::IpcError> for CouplingError {
+    fn from(e: ipc::IpcError) -> Self {
+        CouplingError::Transport(e.to_string())
+    }
+}
+
+/// Contiguous ranges: the first `n % w` ranges hold one particle more.
+pub fn split_ranges(n: usize, w: usize) -> Vec<(usize, usize)> {
+    let (base, extra) = (n / w, n % w);
+    let mut first = 0;
+    (0..w)
+        .map(|i| {
+            let count = base + usize::from(i < extra);
+            let r = (first, count);
+            first += count;
+            r
+        })
+        .collect()
+}
+
+fn log_tail(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let lines: Vec<&str> = text.lines().collect();
+    let tail = lines[lines.len().saturating_sub(8)..].join("\n    ");
+    if tail.is_empty() {
+        format!("its log {} is empty", path.display())
+    } else {
+        format!("its log {} ends:\n    {tail}", path.display())
+    }
+}
+
+fn describe_status(s: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (s.code(), s.signal()) {
+        (Some(c), _) => format!("exited with code {c}"),
+        (None, Some(9)) => "was killed by signal 9 (SIGKILL)".into(),
+        (None, Some(sig)) => format!("was killed by signal {sig}"),
+        _ => format!("ended ({s})"),
+    }
+}
+
+impl IceoryxPool {
+    /// Create the run's services, start or await the workers, register them, give each
+    /// a contiguous range of the `particles` fluid particles and wait until every
+    /// worker has built its model.
+    pub fn launch(
+        params: &ModelParams,
+        particles: usize,
+        seed: u64,
+        opts: PoolOptions,
+    ) -> Result<Self, CouplingError> {
+        params.validate()?;
+        if particles == 0 {
+            return Err(err("the iceoryx2 pool needs at least one fluid particle"));
+        }
+        let requested = opts.workers.count();
+        if requested == 0 {
+            return Err(err(
+                "the iceoryx2 pool needs at least one worker (use the in-process backend for 0)",
+            ));
+        }
+        let w = requested.min(particles);
+        let run_dir = opts.run_dir.clone();
+        std::fs::create_dir_all(&run_dir).map_err(|e| {
+            err(format!(
+                "cannot create run directory {}: {e}",
+                run_dir.display()
+            ))
+        })?;
+        let model_file = protocol::model_file_name(0);
+        let json = serde_json::to_string_pretty(params).expect("model parameters serialize");
+        std::fs::write(run_dir.join(&model_file), json).map_err(|e| {
+            err(format!(
+                "cannot write {}: {e}",
+                run_dir.join(&model_file).display()
+            ))
+        })?;
+
+        iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
+        let prefix = opts.prefix.clone().unwrap_or_else(ipc::default_prefix);
+        let config = ipc::config(&prefix)?;
+        let run = RunId::generate();
+        let node = ipc::node(&protocol::node_name(run, Role::Macro), &config)?;
+        // Reclaim what crashed runs under this prefix left behind.
+        ipc::cleanup_dead_nodes(&node);
+        let services = Services::new(&node, run, w, Mode::Create)?;
+        let kappa_pub = services
+            .kappa
+            .publisher_builder()
+            .initial_max_slice_len(particles)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(iox("κ publisher"))?;
+        let control_pub = services
+            .control
+            .publisher_builder()
+            .create()
+            .map_err(iox("control publisher"))?;
+        let sigma_sub = services
+            .sigma
+            .subscriber_builder()
+            .create()
+            .map_err(iox("σ subscriber"))?;
+        let diag_sub = services
+            .diagnostics
+            .subscriber_builder()
+            .create()
+            .map_err(iox("diagnostics subscriber"))?;
+        let msg_sub = services
+            .worker_msg
+            .subscriber_builder()
+            .create()
+            .map_err(iox("worker-msg subscriber"))?;
+        let wake_workers = services
+            .wake_workers
+            .notifier_builder()
+            .default_event_id(ipc::EVENT_DATA)
+            .create()
+            .map_err(iox("wake notifier"))?;
+        let wake_me = services
+            .wake_macro
+            .listener_builder()
+            .create()
+            .map_err(iox("wake listener"))?;
+
+        RunInfo {
+            run_id: run,
+            prefix: prefix.clone(),
+            protocol_version: PROTOCOL_VERSION,
+            iceoryx2_version: "0.10.0".into(),
+            model_file,
+            particles: particles as u64,
+            workers: w as u32,
+            macro_pid: std::process::id(),
+        }
+        .write(&run_dir)
+        .map_err(|e| err(e.to_string()))?;
+
+        let slots = split_ranges(particles, w)
+            .into_iter()
+            .map(|(first, count)| Slot {
+                first,
+                count,
+                tag: 0,
+                pid: 0,
+                node: 0,
+                ready: false,
+                registered: false,
+                child: None,
+                log: None,
+            })
+            .collect();
+        let mut pool = IceoryxPool {
+            kappa_pub,
+            control_pub,
+            sigma_sub,
+            diag_sub,
+            msg_sub,
+            wake_workers,
+            wake_me,
+            _services: services,
+            node,
+            config,
+            run,
+            run_dir,
+            prefix,
+            params: params.clone(),
+            particles,
+            seed,
+            epoch: 0,
+            slots,
+            received: vec![false; w],
+            last_node_check: Instant::now(),
+            step_timeout: opts.step_timeout,
+            timing: StepTiming::default(),
+            failed: None,
+            shut_down: false,
+        };
+        if let WorkerSource::Spawn { exe, threads, .. } = &opts.workers {
+            pool.spawn(exe.clone(), *threads)?;
+        }
+        pool.register(&opts)?;
+        Ok(pool)
+    }
+
+    fn spawn(&mut self, exe: Option<PathBuf>, threads: Option<usize>) -> Result<(), CouplingError> {
+        let exe = match exe {
+            Some(e) => e,
+            None => std::env::current_exe()
+                .map_err(|e| err(format!("cannot find this executable: {e}")))?,
+        };
+        let is_micro_worker = exe
+            .file_stem()
+            .is_some_and(|s| s.to_string_lossy().starts_with("micro-worker"));
+        let w = self.slots.len();
+        let threads = threads.unwrap_or_else(|| (default_worker_count() / w).max(1));
+        for i in 0..w {
+            let log_path = self.run_dir.join(format!("worker-{i}.log"));
+            let log = std::fs::File::create(&log_path)
+                .map_err(|e| err(format!("cannot create {}: {e}", log_path.display())))?;
+            let log2 = log
+                .try_clone()
+                .map_err(|e| err(format!("{}: {e}", log_path.display())))?;
+            let mut cmd = Command::new(&exe);
+            if !is_micro_worker {
+                cmd.arg("worker");
+            }
+            cmd.arg("--run-dir")
+                .arg(&self.run_dir)
+                .arg("--slot")
+                .arg(i.to_string())
+                .arg("--threads")
+                .arg(threads.to_string())
+                .stdin(Stdio::null())
+                .stdout(log)
+                .stderr(log2);
+            let child = cmd
+                .spawn()
+                .map_err(|e| err(format!("cannot start worker {i}: `{}`: {e}", exe.display())))?;
+            self.slots[i].pid = child.id();
+            self.slots[i].child = Some(child);
+            self.slots[i].log = Some(log_path);
+        }
+        Ok(())
+    }
+
+    fn send_control(&self, msg: ControlMsg) -> Result<(), CouplingError> {
+        self.control_pub
+            .send_copy(msg)
+            .map_err(iox("send control message"))?;
+        self.wake_workers.notify().map_err(iox("notify workers"))?;
+        Ok(())
+    }
+
+    fn reject(&self, tag: u64, reason: RejectReason) -> Result<(), CouplingError> {
+        let mut m = ControlMsg::new(self.run, ControlKind::Reject, tag);
+        m.reason = reason as u32;
+        self.send_control(m)
+    }
+
+    fn register(&mut self, opts: &PoolOptions) -> Result<(), CouplingError> {
+        let start = Instant::now();
+        let w = self.slots.len();
+        let external = matches!(opts.workers, WorkerSource::External { .. });
+        loop {
+            while let Some(s) = self
+                .msg_sub
+                .receive()
+                .map_err(iox("receive worker message"))?
+            {
+                let m = *s.payload();
+                drop(s);
+                if m.run_id != self.run.0 {
+                    continue;
+                }
+                match WorkerMsgKind::from_code(m.kind) {
+                    Some(WorkerMsgKind::Register) => self.on_register(&m)?,
+                    Some(WorkerMsgKind::Ready) => {
+                        if let Some(slot) = self.slots.iter_mut().find(|s| s.tag == m.tag) {
+                            slot.ready = true;
+                        }
+                    }
+                    Some(WorkerMsgKind::Error) => {
+                        let who = self
+                            .slots
+                            .iter()
+                            .position(|s| s.tag == m.tag)
+                            .map_or(format!("worker pid {}", m.pid), |i| {
+                                self.slots[i].info(i).to_string()
+                            });
+                        return Err(err(format!("{who} failed while starting: {}", m.text())));
+                    }
+                    _ => {}
+                }
+            }
+            if self.slots.iter().all(|s| s.ready) {
+                return Ok(());
+            }
+            self.check_children(None)?;
+            if start.elapsed() > opts.register_timeout {
+                let n = self.slots.iter().filter(|s| s.registered).count();
+                let ready = self.slots.iter().filter(|s| s.ready).count();
+                let hint = if external {
+                    format!(
+                        "; start them with `micro-worker --run-dir {}`",
+                        self.run_dir.display()
+                    )
+                } else {
+                    String::new()
+                };
+                return Err(err(format!(
+                    "only {n} of {w} workers registered ({ready} ready) within {:.0} s for run {} in {}{hint}",
+                    opts.register_timeout.as_secs_f64(),
+                    self.run,
+                    self.run_dir.display()
+                )));
+            }
+            self.wake_me
+                .timed_wait(|_| {}, TICK)
+                .map_err(iox("wait for workers"))?;
+        }
+    }
+
+    fn on_register(&mut self, m: &WorkerMsg) -> Result<(), CouplingError> {
+        if m.protocol_version != PROTOCOL_VERSION {
+            self.reject(m.tag, RejectReason::ProtocolVersion)?;
+            return Err(err(format!(
+                "worker pid {} speaks protocol version {}, this run version {PROTOCOL_VERSION}",
+                m.pid, m.protocol_version
+            )));
+        }
+        if m.model() != Some(self.params.kind()) {
+            self.reject(m.tag, RejectReason::Model)?;
+            return Err(err(format!(
+                "worker pid {} carries model code {}, the run needs {}",
+                m.pid,
+                m.model,
+                self.params.kind()
+            )));
+        }
+        let free = |s: &Slot| !s.registered;
+        let index = if m.slot != WorkerMsg::ANY_SLOT {
+            let i = m.slot as usize;
+            (i < self.slots.len() && free(&self.slots[i]) && self.slots[i].pid == m.pid)
+                .then_some(i)
+        } else {
+            self.slots.iter().position(|s| free(s) && s.child.is_none())
+        };
+        let Some(i) = index else {
+            return self.reject(m.tag, RejectReason::Full);
+        };
+        let slot = &mut self.slots[i];
+        slot.registered = true;
+        slot.tag = m.tag;
+        slot.pid = m.pid;
+        slot.node = m.node;
+        let mut a = ControlMsg::new(self.run, ControlKind::Assign, m.tag);
+        a.worker = i as u32;
+        a.epoch = self.epoch;
+        a.first = slot.first as u64;
+        a.count = slot.count as u64;
+        a.particles = self.particles as u64;
+        a.seed = self.seed;
+        a.macro_node = self.node.id().value();
+        self.send_control(a)
+    }
+
+    /// A spawned worker that exited, or a worker whose node is dead, ends the run.
+    fn check_children(&mut self, step: Option<u64>) -> Result<(), CouplingError> {
+        let at = step.map_or("before the first step".to_string(), |s| {
+            format!("at step {s}")
+        });
+        for i in 0..self.slots.len() {
+            let status = match self.slots[i].child.as_mut() {
+                Some(c) => c.try_wait().map_err(|e| err(format!("waitpid: {e}")))?,
+                None => None,
+            };
+            if let Some(status) = status {
+                let slot = &mut self.slots[i];
+                slot.child = None; // reaped
+                let log = slot.log.as_deref().map(log_tail).unwrap_or_default();
+                let info = WorkerInfo {
+                    external: false,
+                    ..slot.info(i)
+                };
+                ipc::cleanup_dead_nodes(&self.node);
+                return Err(self.fail(format!("{info} {} {at}; {log}", describe_status(status))));
+            }
+        }
+        if self.last_node_check.elapsed() >= NODE_CHECK {
+            self.last_node_check = Instant::now();
+            for i in 0..self.slots.len() {
+                let s = &self.slots[i];
+                if !s.registered {
+                    continue;
+                }
+                let state = ipc::liveness(&self.config, s.node);
+                if state != Liveness::Alive {
+                    let what = if state == Liveness::Dead {
+                        "died"
+                    } else {
+                        "left the run"
+                    };
+                    let info = s.info(i);
+                    return Err(self.fail(format!(
+                        "{info} {what} {at} (its iceoryx2 node is {state:?})"
+                    )));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn fail(&mut self, msg: String) -> CouplingError {
+        self.failed = Some(msg.clone());
+        err(msg)
+    }
+
+    fn worker_msgs(&mut self, step: u64) -> Result<(), CouplingError> {
+        while let Some(s) = self
+            .msg_sub
+            .receive()
+            .map_err(iox("receive worker message"))?
+        {
+            let m = *s.payload();
+            drop(s);
+            if m.run_id != self.run.0 {
+                continue;
+            }
+            match WorkerMsgKind::from_code(m.kind) {
+                Some(WorkerMsgKind::Error) => {
+                    let who = self
+                        .slots
+                        .iter()
+                        .position(|s| s.tag == m.tag)
+                        .map_or(format!("worker pid {}", m.pid), |i| {
+                            self.slots[i].info(i).to_string()
+                        });
+                    return Err(self.fail(format!("{who} failed at step {step}: {}", m.text())));
+                }
+                Some(WorkerMsgKind::Register) => self.reject(m.tag, RejectReason::Full)?,
+                _ => {}
+            }
+        }
+        Ok(())
+    }
+
+    /// Block until `done` says so, watching the workers; `step` names the step in errors.
+    fn wait_until(
+        &mut self,
+        step: u64,
+        what: &str,
+        mut done: impl FnMut(&mut Self) -> Result<bool, CouplingError>,
+    ) -> Result<(), CouplingError> {
+        let start = Instant::now();
+        loop {
+            self.worker_msgs(step)?;
+            if done(self)? {
+                return Ok(());
+            }
+            let mut dead = false;
+            self.wake_me
+                .timed_wait(|e| dead |= e.id == EVENT_DEAD, TICK)
+                .map_err(iox("wait for workers"))?;
+            if done(self)? {
+                return Ok(());
+            }
+            if dead {
+                self.last_node_check = Instant::now() - NODE_CHECK;
+            }
+            if dead || start.elapsed() >= TICK {
+                self.check_children(Some(step))?;
+            }
+            if start.elapsed() > self.step_timeout {
+                let missing: Vec<String> = (0..self.slots.len())
+                    .filter(|&i| !self.received[i])
+                    .map(|i| self.slots[i].info(i).to_string())
+                    .collect();
+                return Err(self.fail(format!(
+                    "no {what} for step {step} from {} within {:.0} s",
+                    missing.join(", "),
+                    self.step_timeout.as_secs_f64()
+                )));
+            }
+        }
+    }
+
+    fn check_reply(
+        &self,
+        h: &StepHeader,
+        len: usize,
+        step: u64,
+        what: &str,
+    ) -> Result<usize, String> {
+        let i = h.worker as usize;
+        let expected = self.slots.get(i).map(|s| (s.first as u64, s.count as u64));
+        let ok = h.run_id == self.run.0
+            && h.step == step
+            && h.epoch == self.epoch
+            && expected == Some((h.first, h.count))
+            && len as u64 == h.count
+            && !self.received[i];
+        if ok {
+            return Ok(i);
+        }
+        let (ef, ec) = expected.unwrap_or((0, 0));
+        Err(format!(
+            "{what} from worker {i} for run {:016x} step {} epoch {} particles {}..{} (slice {len}{}); expected run {} step {step} epoch {} particles {ef}..{}",
+            h.run_id,
+            h.step,
+            h.epoch,
+            h.first,
+            h.first + h.count,
+            if i < self.received.len() && self.received[i] {
+                ", a second reply"
+            } else {
+                ""
+            },
+            self.run,
+            self.epoch,
+            ef + ec
+        ))
+    }
+
+    /// The workers, in range order.
+    pub fn workers(&self) -> Vec<WorkerInfo> {
+        self.slots
+            .iter()
+            .enumerate()
+            .map(|(i, s)| s.info(i))
+            .collect()
+    }
+
+    /// The run id inside every service name.
+    pub fn run_id(&self) -> RunId {
+        self.run
+    }
+
+    /// The iceoryx2 prefix.
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// The run directory.
+    pub fn run_dir(&self) -> &Path {
+        &self.run_dir
+    }
+
+    /// The current model epoch.
+    pub fn epoch(&self) -> u32 {
+        self.epoch
+    }
+
+    /// Timing of the last step.
+    pub fn last_timing(&self) -> StepTiming {
+        self.timing
+    }
+
+    fn ensure_usable(&self) -> Result<(), CouplingError> {
+        match (&self.failed, self.shut_down) {
+            (Some(f), _) => Err(err(format!("the worker pool failed earlier: {f}"))),
+            (None, true) => Err(err("the worker pool is shut down")),
+            _ => Ok(()),
+        }
+    }
+
+    fn await_acks(&mut self, kind: ControlKind, step: u64) -> Result<(), CouplingError> {
+        let mut acked = vec![false; self.slots.len()];
+        let start = Instant::now();
+        loop {
+            while let Some(s) = self
+                .msg_sub
+                .receive()
+                .map_err(iox("receive worker message"))?
+            {
+                let m = *s.payload();
+                drop(s);
+                let idx = self.slots.iter().position(|s| s.tag == m.tag);
+                match (WorkerMsgKind::from_code(m.kind), idx) {
+                    (Some(WorkerMsgKind::Ack), Some(i)) if m.acked == kind as u32 => {
+                        acked[i] = true
+                    }
+                    (Some(WorkerMsgKind::Error), Some(i)) => {
+                        let info = self.slots[i].info(i);
+                        return Err(self.fail(format!(
+                            "{info} failed during {kind:?} at step {step}: {}",
+                            m.text()
+                        )));
+                    }
+                    _ => {}
+                }
+            }
+            if acked.iter().all(|a| *a) {
+                return Ok(());
+            }
+            self.wake_me
+                .timed_wait(|_| {}, TICK)
+                .map_err(iox("wait for workers"))?;
+            self.check_children(Some(step))?;
+            if start.elapsed() > self.step_timeout {
+                return Err(self.fail(format!(
+                    "{kind:?} at step {step} not acknowledged within the step timeout"
+                )));
+            }
+        }
+    }
+
+    /// Every worker writes the state of its range to `RUN_DIR/checkpoints/step-N/`.
+    pub fn checkpoint(&mut self, step: u64) -> Result<(), CouplingError> {
+        self.ensure_usable()?;
+        let mut m = ControlMsg::new(self.run, ControlKind::Checkpoint, 0);
+        m.step = step;
+        m.epoch = self.epoch;
+        self.send_control(m)?;
+        self.await_acks(ControlKind::Checkpoint, step)
+    }
+
+    /// Swap every worker to the model `params` (next epoch), carrying the state over;
+    /// replies of the old epoch are refused from then on.
+    pub fn swap(&mut self, params: &ModelParams, step: u64) -> Result<(), CouplingError> {
+        self.ensure_usable()?;
+        params.validate()?;
+        let epoch = self.epoch + 1;
+        let path = self.run_dir.join(protocol::model_file_name(epoch));
+        let json = serde_json::to_string_pretty(params).expect("model parameters serialize");
+        std::fs::write(&path, json)
+            .map_err(|e| err(format!("cannot write {}: {e}", path.display())))?;
+        let mut m = ControlMsg::new(self.run, ControlKind::Swap, 0);
+        m.step = step;
+        m.epoch = epoch;
+        self.send_control(m)?;
+        self.await_acks(ControlKind::Swap, step)?;
+        self.epoch = epoch;
+        self.params = params.clone();
+        Ok(())
+    }
+
+    fn shutdown_impl(&mut self) {
+        if self.shut_down {
+            return;
+        }
+        self.shut_down = true;
+        let _ = self.send_control(ControlMsg::new(self.run, ControlKind::Shutdown, 0));
+        let start = Instant::now();
+        loop {
+            let mut waiting = false;
+            for s in &mut self.slots {
+                if let Some(c) = s.child.as_mut() {
+                    match c.try_wait() {
+                        Ok(Some(_)) | Err(_) => s.child = None,
+                        Ok(None) => waiting = true,
+                    }
+                } else if s.registered && s.node != 0 {
+                    waiting |= ipc::liveness(&self.config, s.node) == Liveness::Alive;
+                }
+            }
+            if !waiting {
+                break;
+            }
+            if start.elapsed() > SHUTDOWN_GRACE {
+                for s in &mut self.slots {
+                    if let Some(mut c) = s.child.take() {
+                        let _ = c.kill();
+                        let _ = c.wait();
+                    }
+                }
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        ipc::cleanup_dead_nodes(&self.node);
+    }
+}
+
+impl Coupling for IceoryxPool {
+    fn model(&self) -> ModelKind {
+        self.params.kind()
+    }
+
+    fn eta0(&self) -> Real {
+        self.params.eta0()
+    }
+
+    fn relaxation_times(&self) -> RelaxationTimes {
+        self.params.relaxation_times()
+    }
+
+    fn step(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), CouplingError> {
+        self.ensure_usable()?;
+        let n = self.particles;
+        if kappa.len() != n || sigma.len() != n {
+            return Err(err(format!(
+                "the pool holds {n} particles but got κ for {} and room for {} stresses",
+                kappa.len(),
+                sigma.len()
+            )));
+        }
+        let t0 = Instant::now();
+        let mut sample = self.kappa_pub.loan_slice_uninit(n).map_err(iox("loan κ"))?;
+        *sample.user_header_mut() = StepHeader {
+            run_id: self.run.0,
+            step: ctx.step,
+            time: ctx.time,
+            dt: ctx.dt,
+            seed: ctx.seed,
+            first: 0,
+            count: n as u64,
+            compute_ns: 0,
+            epoch: self.epoch,
+            worker: StepHeader::FROM_MACRO,
+        };
+        let sample = sample.write_from_fn(|i| ipc::to_wire(&kappa[i]));
+        let delivered = sample.send().map_err(iox("send κ"))?;
+        if delivered < self.slots.len() {
+            return Err(self.fail(format!(
+                "κ of step {} reached {delivered} of {} workers",
+                ctx.step,
+                self.slots.len()
+            )));
+        }
+        self.wake_workers.notify().map_err(iox("notify workers"))?;
+        self.received.iter_mut().for_each(|r| *r = false);
+        let mut max_compute = 0u64;
+        let step = ctx.step;
+        self.wait_until(step, "σ(p)", |pool| {
+            while let Some(s) = pool.sigma_sub.receive().map_err(iox("receive σ"))? {
+                let h = *s.user_header();
+                let payload = s.payload();
+                let i = match pool.check_reply(&h, payload.len(), step, "σ(p)") {
+                    Ok(i) => i,
+                    Err(msg) => return Err(pool.fail(msg)),
+                };
+                let first = h.first as usize;
+                for (out, w) in sigma[first..first + payload.len()].iter_mut().zip(payload) {
+                    *out = ipc::from_wire(w);
+                }
+                pool.received[i] = true;
+                max_compute = max_compute.max(h.compute_ns);
+            }
+            Ok(pool.received.iter().all(|r| *r))
+        })?;
+        self.timing = StepTiming {
+            round_trip: t0.elapsed(),
+            max_compute: Duration::from_nanos(max_compute),
+        };
+        Ok(())
+    }
+
+    fn diagnostics(&mut self, out: &mut [Diagnostics]) -> Result<(), CouplingError> {
+        self.ensure_usable()?;
+        if out.len() != self.particles {
+            return Err(err(format!(
+                "diagnostics for {} particles requested from a pool of {}",
+                out.len(),
+                self.particles
+            )));
+        }
+        // The request is tagged with a step of its own, so a late reply to an older
+        // request can never be taken for this one.
+        static REQUEST: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(1);
+        let req = REQUEST.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let mut m = ControlMsg::new(self.run, ControlKind::Diagnostics, 0);
+        m.step = req;
+        m.epoch = self.epoch;
+        self.send_control(m)?;
+        self.received.iter_mut().for_each(|r| *r = false);
+        self.wait_until(req, "diagnostics", |pool| {
+            while let Some(s) = pool
+                .diag_sub
+                .receive()
+                .map_err(iox("receive diagnostics"))?
+            {
+                let h = *s.user_header();
+                let payload = s.payload();
+                let i = match pool.check_reply(&h, payload.len(), req, "diagnostics") {
+                    Ok(i) => i,
+                    Err(msg) => return Err(pool.fail(msg)),
+                };
+                let first = h.first as usize;
+                out[first..first + payload.len()].copy_from_slice(payload);
+                pool.received[i] = true;
+            }
+            Ok(pool.received.iter().all(|r| *r))
+        })
+    }
+
+    fn describe(&self) -> String {
+        let ws: Vec<String> = self.workers().iter().map(|w| w.to_string()).collect();
+        format!(
+            "iceoryx2 pool: run {} (prefix {}), {} model, {} particles, {} workers: {}",
+            self.run,
+            self.prefix,
+            self.params.kind(),
+            self.particles,
+            self.slots.len(),
+            ws.join(", ")
+        )
+    }
+
+    fn shutdown(&mut self) -> Result<(), CouplingError> {
+        self.shutdown_impl();
+        Ok(())
+    }
+}
+
+impl Drop for IceoryxPool {
+    fn drop(&mut self) {
+        // No orphans: whatever ended the run, the workers are told to stop and reaped.
+        self.shutdown_impl();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn ranges_are_contiguous_and_cover_all() {
+        for (n, w) in [(3304, 1), (3304, 2), (3304, 3), (7, 7), (10, 4)] {
+            let r = split_ranges(n, w);
+            assert_eq!(r.len(), w);
+            assert_eq!(r[0].0, 0);
+            for k in 1..w {
+                assert_eq!(r[k].0, r[k - 1].0 + r[k - 1].1);
+            }
+            assert_eq!(r[w - 1].0 + r[w - 1].1, n);
+            let (lo, hi) = (
+                r.iter().map(|x| x.1).min().unwrap(),
+                r.iter().map(|x| x.1).max().unwrap(),
+            );
+            assert!(hi - lo <= 1);
+        }
+    }
+}

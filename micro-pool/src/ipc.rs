@@ -1,0 +1,294 @@
+//! The iceoryx2 services of a run, with their QoS, opened the same way by the macro
+//! (which creates them) and the workers (which open them).
+//!
+//! Sizing: every service is sized for lock-step traffic (at most one sample in flight
+//! per connection), so shared memory stays near
+//! `particles × 72 B × (2 × workers + 1)` for κ plus the same again for σ(p); a container
+//! /dev/shm of 64 MB holds runs of ~100 000 particles with 2 workers.
+
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+use protocol::{
+    Channel, ControlMsg, Diagnostics, Kappa, RunId, StepHeader, Stress, WorkerMsg, service_name,
+};
+
+/// The iceoryx2 service flavour of every run: inter-process, one thread per port.
+pub type Ipc = ipc::Service;
+/// A publish–subscribe service of the run.
+pub type PubSub<P, H> = publish_subscribe::PortFactory<Ipc, P, H>;
+/// An event service of the run.
+pub type Events = event::PortFactory<Ipc>;
+
+/// Event id of "a sample or message was sent".
+pub const EVENT_DATA: EventId = EventId::new(1);
+/// Event id iceoryx2 emits when it cleaned up a notifier of a dead process.
+pub const EVENT_DEAD: EventId = EventId::new(2);
+
+/// Errors setting up or using the shared-memory transport.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// An iceoryx2 call failed.
+    #[error("iceoryx2: {what}: {detail}")]
+    Iceoryx {
+        /// What was attempted.
+        what: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+}
+
+/// Wrap an iceoryx2 error with what was attempted.
+pub fn iox<E: std::fmt::Debug>(what: impl Into<String>) -> impl FnOnce(E) -> IpcError {
+    let what = what.into();
+    move |e| IpcError::Iceoryx {
+        what,
+        detail: format!("{e:?}"),
+    }
+}
+
+/// The prefix of this process: `$MSS_IPC_PREFIX` if set, else the project prefix.
+pub fn default_prefix() -> String {
+    std::env::var(protocol::PREFIX_ENV)
+        .ok()
+        .filter(|s| !s.is_empty())
+        .unwrap_or_else(|| protocol::PROJECT_PREFIX.to_string())
+}
+
+/// The iceoryx2 configuration of a run: the global one with `global.prefix` set.
+pub fn config(prefix: &str) -> Result<Config, IpcError> {
+    let mut c = Config::global_config().clone();
+    c.global.prefix =
+        FileName::new(prefix.as_bytes()).map_err(iox(format!("prefix `{prefix}`")))?;
+    Ok(c)
+}
+
+/// Create a node named `name` under `config`. Signal handling stays with the caller.
+pub fn node(name: &str, config: &Config) -> Result<Node<Ipc>, IpcError> {
+    let n = NodeName::new(name).map_err(iox(format!("node name `{name}`")))?;
+    NodeBuilder::new()
+        .name(&n)
+        .config(config)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(iox(format!("create node `{name}`")))
+}
+
+/// Reclaim the resources of every dead node under this node's prefix (crashed runs and
+/// killed workers); returns how many were cleaned.
+pub fn cleanup_dead_nodes(node: &Node<Ipc>) -> u64 {
+    node.try_cleanup_dead_nodes().cleanups
+}
+
+/// Whether to create the services (the macro) or open them (a worker).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Create; fails if they exist.
+    Create,
+    /// Open existing services.
+    Open,
+}
+
+/// The services of one run.
+pub struct Services {
+    /// κ of all fluid particles, macro → workers.
+    pub kappa: PubSub<[Kappa], StepHeader>,
+    /// σ(p) of a worker's range, worker → macro.
+    pub sigma: PubSub<[Stress], StepHeader>,
+    /// Diagnostics of a worker's range, worker → macro.
+    pub diagnostics: PubSub<[Diagnostics], StepHeader>,
+    /// Control messages, macro → workers.
+    pub control: PubSub<ControlMsg, ()>,
+    /// Worker messages, workers → macro.
+    pub worker_msg: PubSub<WorkerMsg, ()>,
+    /// Wake-up of the workers.
+    pub wake_workers: Events,
+    /// Wake-up of the macro.
+    pub wake_macro: Events,
+}
+
+/// Spare ports and nodes beyond the run's workers: a surplus hand-started worker can
+/// still register and be told the run is full, instead of failing to open a service.
+const SPARE: usize = 2;
+
+impl Services {
+    /// Create or open the services of run `run` sized for `workers` workers.
+    pub fn new(node: &Node<Ipc>, run: RunId, workers: usize, mode: Mode) -> Result<Self, IpcError> {
+        let w = workers.max(1);
+        let nodes = w + 1 + SPARE;
+        let name = |ch: Channel| -> Result<ServiceName, IpcError> {
+            let s = service_name(run, ch);
+            ServiceName::new(&s).map_err(iox(format!("service name `{s}`")))
+        };
+        macro_rules! finish {
+            ($builder:expr, $ch:expr) => {{
+                let n = service_name(run, $ch);
+                match mode {
+                    Mode::Create => $builder
+                        .create()
+                        .map_err(iox(format!("create service `{n}`"))),
+                    Mode::Open => $builder.open().map_err(iox(format!("open service `{n}`"))),
+                }
+            }};
+        }
+        // Lock-step data: one sample in flight per connection; never overwrite silently.
+        let kappa = finish!(
+            node.service_builder(&name(Channel::Kappa)?)
+                .publish_subscribe::<[Kappa]>()
+                .user_header::<StepHeader>()
+                .max_publishers(1)
+                .max_subscribers(w)
+                .max_nodes(nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1)
+                .enable_safe_overflow(false),
+            Channel::Kappa
+        )?;
+        let sigma = finish!(
+            node.service_builder(&name(Channel::Sigma)?)
+                .publish_subscribe::<[Stress]>()
+                .user_header::<StepHeader>()
+                .max_publishers(w)
+                .max_subscribers(1)
+                .max_nodes(nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1)
+                .enable_safe_overflow(false),
+            Channel::Sigma
+        )?;
+        let diagnostics = finish!(
+            node.service_builder(&name(Channel::Diagnostics)?)
+                .publish_subscribe::<[Diagnostics]>()
+                .user_header::<StepHeader>()
+                .max_publishers(w)
+                .max_subscribers(1)
+                .max_nodes(nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(1)
+                .subscriber_max_borrowed_samples(1)
+                .enable_safe_overflow(false),
+            Channel::Diagnostics
+        )?;
+        let control = finish!(
+            node.service_builder(&name(Channel::Control)?)
+                .publish_subscribe::<ControlMsg>()
+                .max_publishers(1)
+                .max_subscribers(w + SPARE)
+                .max_nodes(nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(16)
+                .subscriber_max_borrowed_samples(1)
+                .enable_safe_overflow(false),
+            Channel::Control
+        )?;
+        let worker_msg = finish!(
+            node.service_builder(&name(Channel::WorkerMsg)?)
+                .publish_subscribe::<WorkerMsg>()
+                .max_publishers(w + SPARE)
+                .max_subscribers(1)
+                .max_nodes(nodes)
+                .history_size(0)
+                .subscriber_max_buffer_size(8)
+                .subscriber_max_borrowed_samples(1)
+                .enable_safe_overflow(false),
+            Channel::WorkerMsg
+        )?;
+        let wake_workers = finish!(
+            node.service_builder(&name(Channel::WakeWorkers)?)
+                .event()
+                .max_notifiers(1)
+                .max_listeners(w + SPARE)
+                .max_nodes(nodes)
+                .event_id_max_value(4)
+                .notifier_dead_event(EVENT_DEAD)
+                .disable_notifier_created_event()
+                .disable_notifier_dropped_event(),
+            Channel::WakeWorkers
+        )?;
+        let wake_macro = finish!(
+            node.service_builder(&name(Channel::WakeMacro)?)
+                .event()
+                .max_notifiers(w + SPARE)
+                .max_listeners(1)
+                .max_nodes(nodes)
+                .event_id_max_value(4)
+                .notifier_dead_event(EVENT_DEAD)
+                .disable_notifier_created_event()
+                .disable_notifier_dropped_event(),
+            Channel::WakeMacro
+        )?;
+        Ok(Services {
+            kappa,
+            sigma,
+            diagnostics,
+            control,
+            worker_msg,
+            wake_workers,
+            wake_macro,
+        })
+    }
+}
+
+/// Row-major wire tensor from a matrix.
+pub fn to_wire(m: &crate::math::Mat3) -> protocol::Tensor3 {
+    protocol::Tensor3 {
+        m: std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])),
+    }
+}
+
+/// Matrix from a row-major wire tensor.
+pub fn from_wire(t: &protocol::Tensor3) -> crate::math::Mat3 {
+    crate::math::Mat3::from_fn(|r, c| t.m[r][c])
+}
+
+/// What the node list says about one node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Liveness {
+    /// Its process runs.
+    Alive,
+    /// Its process died; its resources were reclaimed now (or by someone else).
+    Dead,
+    /// Not listed (it exited cleanly, or was cleaned up before).
+    Gone,
+}
+
+/// The state of node `id` under `config`; a dead node's resources are reclaimed.
+pub fn liveness(config: &Config, id: u128) -> Liveness {
+    let mut found = Liveness::Gone;
+    let _ = Node::<Ipc>::list(config, |state| {
+        if state.node_id().value() != id {
+            return CallbackProgression::Continue;
+        }
+        found = match state {
+            NodeState::Alive(_) => Liveness::Alive,
+            NodeState::Dead(view) => {
+                let _ = view.try_remove_stale_resources();
+                Liveness::Dead
+            }
+            // Another user's node or a half-created one: not ours to judge dead.
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => Liveness::Alive,
+        };
+        CallbackProgression::Stop
+    });
+    found
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::Mat3;
+
+    #[test]
+    fn wire_tensors_are_row_major() {
+        // κ for simple shear v_x = γ̇ y: only ∂v_x/∂y ≠ 0, at row 0, column 1.
+        let mut k = Mat3::zeros();
+        k[(0, 1)] = 2.5;
+        let w = to_wire(&k);
+        assert_eq!(w.m[0][1], 2.5);
+        assert_eq!(w.m[1][0], 0.0);
+        assert_eq!(from_wire(&w), k);
+        let m = Mat3::from_fn(|r, c| (r * 3 + c) as f64 + 0.125);
+        assert_eq!(from_wire(&to_wire(&m)), m);
+    }
+}

@@ -1,0 +1,659 @@
+//! The micro-worker: attaches to a run, registers, takes a contiguous particle range and
+//! advances it in lock-step with the macro solver over iceoryx2 shared memory.
+//!
+//! Loop: block on a WaitSet (the macro's wake-up event, plus a slow interval tick for
+//! liveness checks: no busy spinning) → handle control messages → take κ of step n →
+//! advance the range → publish σ(p) of step n → notify the macro. The worker exits on
+//! `Shutdown`, on SIGINT/SIGTERM, and by itself within a second when the macro's node
+//! is dead or gone (it then reclaims the dead macro's shared memory).
+
+use crate::ipc::{self, EVENT_DEAD, Ipc, IpcError, Liveness, Mode, Services, iox};
+use crate::math::Mat3;
+use crate::model::{MicroError, MicroModel, StepCtx};
+use crate::models::ModelParams;
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use protocol::{
+    ControlKind, ControlMsg, Diagnostics, Kappa, RejectReason, Role, RunId, RunInfo, StepHeader,
+    Stress, WorkerMsg, WorkerMsgKind, caps,
+};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Command-line arguments of a worker (`mss worker`, `micro-worker`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct WorkerArgs {
+    /// Run directory of the run to attach to (it holds run.json).
+    #[arg(long, value_name = "RUN_DIR")]
+    pub run_dir: PathBuf,
+    /// Slot of a worker spawned by the macro; hand-started workers take any free slot.
+    #[arg(long, hide = true)]
+    pub slot: Option<u32>,
+    /// Threads for the model (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Seconds to wait for the run (run.json and its services) to appear.
+    #[arg(long, default_value_t = 60.0)]
+    pub attach_timeout: f64,
+    /// Print a line per step.
+    #[arg(long)]
+    pub verbose: bool,
+}
+
+/// How a worker ended without error.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum WorkerExit {
+    /// The macro sent `Shutdown`.
+    Shutdown,
+    /// SIGINT or SIGTERM.
+    Terminated,
+    /// The macro's process died or left without a shutdown.
+    MacroGone {
+        /// The last step done.
+        last_step: Option<u64>,
+    },
+}
+
+/// Why a worker stopped with an error.
+#[derive(Debug, thiserror::Error)]
+pub enum WorkerError {
+    /// The run cannot be attached to.
+    #[error("cannot attach to the run in {dir}: {why}")]
+    Attach {
+        /// Run directory.
+        dir: PathBuf,
+        /// Why.
+        why: String,
+    },
+    /// The shared-memory transport failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The macro refused the registration.
+    #[error("the run refused this worker: {0}")]
+    Rejected(String),
+    /// A message that breaks the protocol (wrong step, epoch, run, shape).
+    #[error("protocol error: {0}")]
+    Protocol(String),
+    /// The model failed.
+    #[error(transparent)]
+    Micro(#[from] MicroError),
+    /// A file of the run directory.
+    #[error("{0}")]
+    File(String),
+}
+
+/// Run a worker until shutdown; errors are also reported to the macro before returning.
+pub fn run(args: &WorkerArgs) -> Result<WorkerExit, WorkerError> {
+    if let Some(t) = args.threads {
+        // Fails only when a global pool exists already, which then serves as well.
+        let _ = rayon::ThreadPoolBuilder::new()
+            .num_threads(t.max(1))
+            .build_global();
+    }
+    iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
+    let mut w = Worker::attach(args)?;
+    let result = w.serve();
+    if let Err(e) = &result {
+        w.report_error(e);
+    }
+    result
+}
+
+struct Assigned {
+    index: u32,
+    first: usize,
+    count: usize,
+    particles: usize,
+    seed: u64,
+    model: Box<dyn MicroModel>,
+    kappa_sub: Subscriber<Ipc, [Kappa], StepHeader>,
+    sigma_pub: Publisher<Ipc, [Stress], StepHeader>,
+    diag_pub: Publisher<Ipc, [Diagnostics], StepHeader>,
+    kappa: Vec<Mat3>,
+    sigma: Vec<Mat3>,
+    diag: Vec<Diagnostics>,
+    next_step: u64,
+    started: bool,
+}
+
+struct Worker {
+    run_dir: PathBuf,
+    run: RunId,
+    config: Config,
+    params: ModelParams,
+    tag: u64,
+    slot: Option<u32>,
+    verbose: bool,
+    epoch: u32,
+    macro_node: Option<u128>,
+    last_step: Option<u64>,
+    // Ports before services before the node: fields drop in declaration order.
+    assigned: Option<Assigned>,
+    control_sub: Subscriber<Ipc, ControlMsg, ()>,
+    msg_pub: Publisher<Ipc, WorkerMsg, ()>,
+    wake_listener: Option<Listener<Ipc>>,
+    wake_macro: Notifier<Ipc>,
+    services: Services,
+    node: Node<Ipc>,
+}
+
+fn registration_tag() -> u64 {
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    crate::rng::mix64(nanos ^ (u64::from(std::process::id()) << 32)) | 1
+}
+
+fn read_params(run_dir: &Path, file: &str) -> Result<ModelParams, WorkerError> {
+    let path = run_dir.join(file);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| WorkerError::File(format!("{}: {e}", path.display())))?;
+    serde_json::from_str(&text).map_err(|e| WorkerError::File(format!("{}: {e}", path.display())))
+}
+
+impl Worker {
+    fn attach(args: &WorkerArgs) -> Result<Self, WorkerError> {
+        let dir = args.run_dir.clone();
+        let attach_err = |why: String| WorkerError::Attach {
+            dir: dir.clone(),
+            why,
+        };
+        let deadline = Instant::now() + Duration::from_secs_f64(args.attach_timeout.max(0.0));
+        // A hand-started worker may come before the macro: wait for run.json.
+        let info = loop {
+            match RunInfo::read(&dir) {
+                Ok(i) => break i,
+                Err(protocol::RunFileError::Io { .. }) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(100))
+                }
+                Err(e) => return Err(attach_err(e.to_string())),
+            }
+        };
+        let run = info.run_id;
+        let params = read_params(&dir, &info.model_file)?;
+        let config = ipc::config(&info.prefix)?;
+        let node = ipc::node(
+            &protocol::node_name(
+                run,
+                Role::Worker {
+                    pid: std::process::id(),
+                },
+            ),
+            &config,
+        )?;
+        let services = loop {
+            match Services::new(&node, run, info.workers as usize, Mode::Open) {
+                Ok(s) => break s,
+                Err(_) if Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(100))
+                }
+                Err(e) => {
+                    return Err(attach_err(format!(
+                        "run {run} is not running (its services cannot be opened; is the macro up?): {e}"
+                    )));
+                }
+            }
+        };
+        let control_sub = services
+            .control
+            .subscriber_builder()
+            .create()
+            .map_err(iox("control subscriber"))?;
+        let msg_pub = services
+            .worker_msg
+            .publisher_builder()
+            .create()
+            .map_err(iox("worker-msg publisher"))?;
+        let wake_listener = services
+            .wake_workers
+            .listener_builder()
+            .create()
+            .map_err(iox("wake listener"))?;
+        let wake_macro = services
+            .wake_macro
+            .notifier_builder()
+            .default_event_id(ipc::EVENT_DATA)
+            .create()
+            .map_err(iox("wake notifier"))?;
+        Ok(Worker {
+            run_dir: dir.clone(),
+            run,
+            config,
+            params,
+            tag: registration_tag(),
+            slot: args.slot,
+            verbose: args.verbose,
+            epoch: 0,
+            macro_node: None,
+            last_step: None,
+            assigned: None,
+            control_sub,
+            msg_pub,
+            wake_listener: Some(wake_listener),
+            wake_macro,
+            services,
+            node,
+        })
+    }
+
+    fn send(&self, msg: WorkerMsg) -> Result<(), WorkerError> {
+        self.msg_pub
+            .send_copy(msg)
+            .map_err(iox("send worker message"))?;
+        self.wake_macro.notify().map_err(iox("notify macro"))?;
+        Ok(())
+    }
+
+    fn msg(&self, kind: WorkerMsgKind) -> WorkerMsg {
+        let mut m = WorkerMsg::new(self.run, kind, self.tag);
+        m.model = self.params.kind() as u32;
+        m.capabilities = caps::ALL;
+        m.slot = self.slot.unwrap_or(WorkerMsg::ANY_SLOT);
+        m.epoch = self.epoch;
+        m.node = self.node.id().value();
+        if let Some(a) = &self.assigned {
+            m.worker = a.index;
+        }
+        m
+    }
+
+    fn report_error(&self, e: &WorkerError) {
+        if matches!(e, WorkerError::Rejected(_)) {
+            return;
+        }
+        let mut m = self.msg(WorkerMsgKind::Error).with_text(&e.to_string());
+        m.step = self.assigned.as_ref().map(|a| a.next_step).unwrap_or(0);
+        let _ = self.send(m);
+    }
+
+    fn say(&self, text: &str) {
+        eprintln!(
+            "micro-worker {} (run {}): {text}",
+            std::process::id(),
+            self.run
+        );
+    }
+
+    fn serve(&mut self) -> Result<WorkerExit, WorkerError> {
+        self.send(self.msg(WorkerMsgKind::Register))?;
+        let registered_at = Instant::now();
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<Ipc>()
+            .map_err(iox("create waitset"))?;
+        // The WaitSet borrows the listener for the whole loop, so it lives outside `self`.
+        let listener = self.wake_listener.take().expect("serve runs once");
+        let wake = waitset
+            .attach_notification(&listener)
+            .map_err(iox("attach listener"))?;
+        let tick = waitset
+            .attach_interval(Duration::from_millis(250))
+            .map_err(iox("attach interval"))?;
+        loop {
+            let (mut woke, mut ticked) = (false, false);
+            let r = waitset
+                .wait_and_process_once(|id| {
+                    woke |= id.has_event_from(&wake);
+                    ticked |= id.has_event_from(&tick);
+                    CallbackProgression::Continue
+                })
+                .map_err(iox("wait"))?;
+            if matches!(
+                r,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
+                self.say("terminated by signal");
+                return Ok(WorkerExit::Terminated);
+            }
+            let mut macro_died = false;
+            if woke {
+                listener
+                    .try_wait(|e| macro_died |= e.id == EVENT_DEAD)
+                    .map_err(iox("drain wake-ups"))?;
+            }
+            while let Some(sample) = self.control_sub.receive().map_err(iox("receive control"))? {
+                let msg = *sample.payload();
+                drop(sample);
+                if let Some(exit) = self.on_control(&msg)? {
+                    return Ok(exit);
+                }
+            }
+            self.take_kappa()?;
+            if (macro_died || ticked)
+                && let Some(exit) = self.check_macro(registered_at)?
+            {
+                return Ok(exit);
+            }
+        }
+    }
+
+    /// The macro's node state; before the assignment the macro is found by its node name.
+    fn check_macro(&mut self, registered_at: Instant) -> Result<Option<WorkerExit>, WorkerError> {
+        let state = match self.macro_node {
+            Some(id) => ipc::liveness(&self.config, id),
+            None => {
+                let name = protocol::node_name(self.run, Role::Macro);
+                let mut id = None;
+                let _ = Node::<Ipc>::list(&self.config, |s| {
+                    let matches = match &s {
+                        NodeState::Alive(v) => v
+                            .details()
+                            .as_ref()
+                            .is_some_and(|d| d.name().as_str() == name),
+                        NodeState::Dead(v) => v
+                            .details()
+                            .as_ref()
+                            .is_some_and(|d| d.name().as_str() == name),
+                        _ => false,
+                    };
+                    if matches {
+                        id = Some(s.node_id().value());
+                        CallbackProgression::Stop
+                    } else {
+                        CallbackProgression::Continue
+                    }
+                });
+                match id {
+                    Some(id) => ipc::liveness(&self.config, id),
+                    None if registered_at.elapsed() > Duration::from_secs(2) => Liveness::Gone,
+                    None => Liveness::Alive,
+                }
+            }
+        };
+        if state == Liveness::Alive {
+            return Ok(None);
+        }
+        self.say(&format!(
+            "the macro process of run {} is {} (last step done: {}); exiting",
+            self.run,
+            if state == Liveness::Dead {
+                "dead"
+            } else {
+                "gone"
+            },
+            self.last_step.map_or("none".to_string(), |s| s.to_string())
+        ));
+        ipc::cleanup_dead_nodes(&self.node);
+        Ok(Some(WorkerExit::MacroGone {
+            last_step: self.last_step,
+        }))
+    }
+
+    fn on_control(&mut self, msg: &ControlMsg) -> Result<Option<WorkerExit>, WorkerError> {
+        if msg.run_id != self.run.0 || !msg.is_for(self.tag) {
+            return Ok(None);
+        }
+        let kind = ControlKind::from_code(msg.kind).ok_or_else(|| {
+            WorkerError::Protocol(format!("unknown control message kind {}", msg.kind))
+        })?;
+        match kind {
+            ControlKind::Assign => self.on_assign(msg)?,
+            ControlKind::Reject => {
+                let why = RejectReason::from_code(msg.reason)
+                    .map_or("unknown reason".into(), |r| r.to_string());
+                return Err(WorkerError::Rejected(why));
+            }
+            ControlKind::Shutdown => {
+                if self.verbose {
+                    self.say("shutdown");
+                }
+                return Ok(Some(WorkerExit::Shutdown));
+            }
+            ControlKind::Checkpoint => self.on_checkpoint(msg)?,
+            ControlKind::Swap => self.on_swap(msg)?,
+            ControlKind::Diagnostics => self.on_diagnostics(msg)?,
+        }
+        Ok(None)
+    }
+
+    fn on_assign(&mut self, msg: &ControlMsg) -> Result<(), WorkerError> {
+        if self.assigned.is_some() {
+            return Err(WorkerError::Protocol(
+                "a second Assign for an assigned worker".into(),
+            ));
+        }
+        let (first, count, particles) = (
+            msg.first as usize,
+            msg.count as usize,
+            msg.particles as usize,
+        );
+        if count == 0 || first + count > particles {
+            return Err(WorkerError::Protocol(format!(
+                "assigned range {first}..{} of {particles} particles",
+                first + count
+            )));
+        }
+        self.epoch = msg.epoch;
+        if msg.epoch != 0 {
+            self.params = read_params(&self.run_dir, &protocol::model_file_name(msg.epoch))?;
+        }
+        let model = crate::build_model(&self.params, first, count, msg.seed)?;
+        let s = &self.services;
+        let kappa_sub = s
+            .kappa
+            .subscriber_builder()
+            .create()
+            .map_err(iox("κ subscriber"))?;
+        let sigma_pub = s
+            .sigma
+            .publisher_builder()
+            .initial_max_slice_len(count)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(iox("σ publisher"))?;
+        let diag_pub = s
+            .diagnostics
+            .publisher_builder()
+            .initial_max_slice_len(count)
+            .allocation_strategy(AllocationStrategy::Static)
+            .max_loaned_samples(1)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(iox("diagnostics publisher"))?;
+        self.macro_node = Some(msg.macro_node);
+        self.assigned = Some(Assigned {
+            index: msg.worker,
+            first,
+            count,
+            particles,
+            seed: msg.seed,
+            model,
+            kappa_sub,
+            sigma_pub,
+            diag_pub,
+            kappa: vec![Mat3::zeros(); count],
+            sigma: vec![Mat3::zeros(); count],
+            diag: vec![Diagnostics::default(); count],
+            next_step: msg.step,
+            started: false,
+        });
+        self.say(&format!(
+            "worker {} of run {}: {} particles {first}..{} ({} model, epoch {})",
+            msg.worker,
+            self.run,
+            count,
+            first + count,
+            self.params.kind(),
+            self.epoch
+        ));
+        self.send(self.msg(WorkerMsgKind::Ready))
+    }
+
+    fn assigned(&mut self, what: &str) -> Result<&mut Assigned, WorkerError> {
+        self.assigned
+            .as_mut()
+            .ok_or_else(|| WorkerError::Protocol(format!("{what} before Assign")))
+    }
+
+    fn take_kappa(&mut self) -> Result<(), WorkerError> {
+        let (run, epoch) = (self.run.0, self.epoch);
+        let Some(a) = self.assigned.as_mut() else {
+            return Ok(());
+        };
+        while let Some(sample) = a.kappa_sub.receive().map_err(iox("receive κ"))? {
+            let h = *sample.user_header();
+            let payload = sample.payload();
+            let step_ok = if a.started {
+                h.step == a.next_step
+            } else {
+                h.step >= a.next_step
+            };
+            if h.run_id != run
+                || h.epoch != epoch
+                || !step_ok
+                || h.first != 0
+                || h.count as usize != a.particles
+                || payload.len() != a.particles
+            {
+                return Err(WorkerError::Protocol(format!(
+                    "κ sample of run {:016x} step {} epoch {} particles {}+{} (slice {}); expected run {:016x} step {} epoch {} particles 0+{}",
+                    h.run_id,
+                    h.step,
+                    h.epoch,
+                    h.first,
+                    h.count,
+                    payload.len(),
+                    run,
+                    a.next_step,
+                    epoch,
+                    a.particles
+                )));
+            }
+            for (k, w) in a.kappa.iter_mut().zip(&payload[a.first..a.first + a.count]) {
+                *k = ipc::from_wire(w);
+            }
+            drop(sample);
+            let t0 = Instant::now();
+            let ctx = StepCtx {
+                step: h.step,
+                time: h.time,
+                dt: h.dt,
+                seed: a.seed,
+            };
+            a.next_step = h.step;
+            a.model.advance(&ctx, &a.kappa, &mut a.sigma)?;
+            let compute_ns = t0.elapsed().as_nanos() as u64;
+            let mut out = a
+                .sigma_pub
+                .loan_slice_uninit(a.count)
+                .map_err(iox("loan σ"))?;
+            *out.user_header_mut() = StepHeader {
+                first: a.first as u64,
+                count: a.count as u64,
+                compute_ns,
+                worker: a.index,
+                seed: a.seed,
+                ..h
+            };
+            let sigma = &a.sigma;
+            let out = out.write_from_fn(|i| ipc::to_wire(&sigma[i]));
+            out.send().map_err(iox("send σ"))?;
+            self.wake_macro.notify().map_err(iox("notify macro"))?;
+            a.started = true;
+            a.next_step = h.step + 1;
+            self.last_step = Some(h.step);
+            if self.verbose {
+                eprintln!(
+                    "worker {}: step {} in {:.3} ms",
+                    a.index,
+                    h.step,
+                    compute_ns as f64 * 1e-6
+                );
+            }
+        }
+        Ok(())
+    }
+
+    fn on_diagnostics(&mut self, msg: &ControlMsg) -> Result<(), WorkerError> {
+        let (run, epoch) = (self.run.0, self.epoch);
+        let a = self.assigned("diagnostics request")?;
+        let t0 = Instant::now();
+        a.model.diagnostics(&mut a.diag);
+        let mut out = a
+            .diag_pub
+            .loan_slice_uninit(a.count)
+            .map_err(iox("loan diagnostics"))?;
+        *out.user_header_mut() = StepHeader {
+            run_id: run,
+            step: msg.step,
+            time: 0.0,
+            dt: 0.0,
+            seed: a.seed,
+            first: a.first as u64,
+            count: a.count as u64,
+            compute_ns: t0.elapsed().as_nanos() as u64,
+            epoch,
+            worker: a.index,
+        };
+        let diag = &a.diag;
+        out.write_from_fn(|i| diag[i])
+            .send()
+            .map_err(iox("send diagnostics"))?;
+        self.wake_macro.notify().map_err(iox("notify macro"))?;
+        Ok(())
+    }
+
+    fn on_checkpoint(&mut self, msg: &ControlMsg) -> Result<(), WorkerError> {
+        let dir = self.run_dir.clone();
+        let a = self.assigned("checkpoint")?;
+        let state = a.model.export_state();
+        let path = protocol::checkpoint_path(&dir, msg.step, a.first as u64);
+        let bytes = bincode::serde::encode_to_vec(&state, bincode::config::standard())
+            .map_err(|e| WorkerError::File(format!("encode checkpoint: {e}")))?;
+        if let Some(parent) = path.parent() {
+            std::fs::create_dir_all(parent)
+                .map_err(|e| WorkerError::File(format!("{}: {e}", parent.display())))?;
+        }
+        std::fs::write(&path, bytes)
+            .map_err(|e| WorkerError::File(format!("{}: {e}", path.display())))?;
+        let mut ack = self.msg(WorkerMsgKind::Ack);
+        ack.acked = ControlKind::Checkpoint as u32;
+        ack.step = msg.step;
+        self.send(ack)
+    }
+
+    fn on_swap(&mut self, msg: &ControlMsg) -> Result<(), WorkerError> {
+        if msg.epoch != self.epoch + 1 {
+            return Err(WorkerError::Protocol(format!(
+                "swap to epoch {} from epoch {}",
+                msg.epoch, self.epoch
+            )));
+        }
+        let params = read_params(&self.run_dir, &protocol::model_file_name(msg.epoch))?;
+        let a = self.assigned("swap")?;
+        let state = a.model.export_state();
+        let mut model = crate::build_model(&params, a.first, a.count, a.seed)?;
+        model.import_state(&state)?;
+        a.model = model;
+        self.params = params;
+        self.epoch = msg.epoch;
+        let mut ack = self.msg(WorkerMsgKind::Ack);
+        ack.acked = ControlKind::Swap as u32;
+        ack.step = msg.step;
+        self.send(ack)
+    }
+}
+
+/// Turn a worker's result into a message on stderr and a process exit code.
+pub fn exit_code(result: &Result<WorkerExit, WorkerError>) -> i32 {
+    match result {
+        Ok(WorkerExit::Shutdown) | Ok(WorkerExit::Terminated) => 0,
+        Ok(WorkerExit::MacroGone { .. }) => 3,
+        Err(e) => {
+            eprintln!("micro-worker {}: error: {e}", std::process::id());
+            if matches!(e, WorkerError::Rejected(_)) {
+                4
+            } else {
+                1
+            }
+        }
+    }
+}
