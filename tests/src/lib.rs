@@ -1,1 +1,244 @@
-//! Integration tests live in tests/tests.
+//! Helpers of the integration tests in tests/tests: the real binaries, a watchdog that
+//! turns a deadlock into a failure, unique iceoryx2 prefixes and temporary run
+//! directories, and a look at /dev/shm.
+//!
+//! The binaries are the ones cargo builds next to the test executables (target/<profile>/),
+//! which `cargo test --workspace` builds because macro-solver and micro-pool have
+//! integration tests of their own; `MSS_BIN_DIR` overrides the folder.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// How long any single process or test body may take before the watchdog calls it a
+/// deadlock. Generous: the suite never asserts a maximum run time.
+pub const WATCHDOG: Duration = Duration::from_secs(240);
+
+/// Path of a workspace binary (`mss`, `micro-worker`).
+pub fn bin(name: &str) -> PathBuf {
+    let dir = match std::env::var_os("MSS_BIN_DIR") {
+        Some(d) => PathBuf::from(d),
+        None => {
+            let exe = std::env::current_exe().expect("test executable path");
+            // target/<profile>/deps/<test> → target/<profile>
+            exe.parent()
+                .and_then(Path::parent)
+                .expect("target dir")
+                .to_path_buf()
+        }
+    };
+    let p = dir.join(name);
+    assert!(
+        p.exists(),
+        "{} not found: run the suite with `cargo test --workspace` (it builds the binaries) or set MSS_BIN_DIR",
+        p.display()
+    );
+    p
+}
+
+static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// A file-name-safe iceoryx2 prefix unique to this test process and `tag`.
+pub fn unique_prefix(tag: &str) -> String {
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let tag: String = tag
+        .chars()
+        .filter(|c| c.is_ascii_alphanumeric())
+        .take(12)
+        .collect();
+    format!("msst{}{tag}{n}_", std::process::id())
+}
+
+/// A temporary directory removed on drop.
+pub struct TempDir(PathBuf);
+
+impl TempDir {
+    /// A fresh, empty directory.
+    pub fn new(tag: &str) -> Self {
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let p = std::env::temp_dir().join(format!("mss-test-{}-{tag}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&p);
+        std::fs::create_dir_all(&p).expect("create temp dir");
+        TempDir(p)
+    }
+    /// Its path.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+/// Run `body` on a thread; fail the test if it does not finish within [`WATCHDOG`].
+pub fn watchdog<T: Send + 'static>(name: &str, body: impl FnOnce() -> T + Send + 'static) -> T {
+    let (tx, rx) = mpsc::channel();
+    let handle = std::thread::spawn(move || {
+        let r = body();
+        let _ = tx.send(());
+        r
+    });
+    match rx.recv_timeout(WATCHDOG) {
+        Ok(()) | Err(mpsc::RecvTimeoutError::Disconnected) => match handle.join() {
+            Ok(r) => r,
+            Err(p) => std::panic::resume_unwind(p),
+        },
+        Err(mpsc::RecvTimeoutError::Timeout) => {
+            panic!("watchdog: `{name}` did not finish within {WATCHDOG:?}: a deadlock")
+        }
+    }
+}
+
+/// Wait for `child` with the watchdog; on a timeout kill it and fail.
+pub fn wait_watched(child: &mut Child, what: &str) -> ExitStatus {
+    let start = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().expect("waitpid") {
+            return s;
+        }
+        if start.elapsed() > WATCHDOG {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("watchdog: `{what}` did not finish within {WATCHDOG:?}: a deadlock");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Run a command to its end under the watchdog, capturing its output.
+pub fn run_watched(cmd: &mut Command, what: &str) -> Output {
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot start `{what}`: {e}"));
+    // Drain the pipes on threads so a chatty child cannot block on a full pipe.
+    let mut out = child.stdout.take().unwrap();
+    let mut err = child.stderr.take().unwrap();
+    let t_out = std::thread::spawn(move || {
+        let mut s = Vec::new();
+        std::io::Read::read_to_end(&mut out, &mut s).ok();
+        s
+    });
+    let t_err = std::thread::spawn(move || {
+        let mut s = Vec::new();
+        std::io::Read::read_to_end(&mut err, &mut s).ok();
+        s
+    });
+    let status = wait_watched(&mut child, what);
+    Output {
+        status,
+        stdout: t_out.join().unwrap(),
+        stderr: t_err.join().unwrap(),
+    }
+}
+
+/// Read lines of `child`'s stdout until one satisfies `pred`; returns it (watchdog-bound).
+pub fn read_until(child: &mut Child, what: &str, pred: impl Fn(&str) -> bool) -> String {
+    let out = child.stdout.take().expect("piped stdout");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let start = Instant::now();
+    loop {
+        match rx.recv_timeout(Duration::from_millis(100)) {
+            Ok(line) if pred(&line) => return line,
+            Ok(_) => {}
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                panic!("`{what}` ended before the expected line")
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                if start.elapsed() > WATCHDOG {
+                    let _ = child.kill();
+                    panic!("watchdog: `{what}` never printed the expected line");
+                }
+            }
+        }
+    }
+}
+
+/// Send SIGKILL to a process.
+pub fn kill9(pid: u32) {
+    // SAFETY: kill(2) with a pid this test started; no memory is touched.
+    let r = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    assert_eq!(r, 0, "kill -9 {pid} failed");
+}
+
+/// Whether `pid` has exited (gone, or a zombie nobody reaped yet).
+pub fn has_exited(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Err(_) => true,
+        // state is the field after the parenthesised command name
+        Ok(s) => {
+            s.rsplit(')')
+                .next()
+                .and_then(|r| r.split_whitespace().next())
+                == Some("Z")
+        }
+    }
+}
+
+/// Wait (watchdog-bound) until every pid has exited.
+pub fn wait_exited(pids: &[u32], what: &str) {
+    let start = Instant::now();
+    while !pids.iter().all(|p| has_exited(*p)) {
+        assert!(
+            start.elapsed() < WATCHDOG,
+            "watchdog: {what}: processes {pids:?} never exited"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The /dev/shm files of iceoryx2 prefix `prefix`, less the one management file per
+/// prefix that iceoryx2 keeps by design.
+pub fn shm_data_files(prefix: &str) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix) && !n.ends_with(".global_mgmt"))
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// The pids in an `mss` pool description ("worker 0 (pid 123, ...)").
+pub fn pids_in(text: &str) -> Vec<u32> {
+    text.split("(pid ")
+        .skip(1)
+        .filter_map(|s| s.split(|c: char| !c.is_ascii_digit()).next()?.parse().ok())
+        .collect()
+}
+
+/// The `sigma-hash workers=N HASH` lines of `mss bench coupling --checksum`.
+pub fn sigma_hashes(stdout: &str) -> Vec<(String, String)> {
+    stdout
+        .lines()
+        .filter_map(|l| {
+            let mut it = l.strip_prefix("sigma-hash ")?.split_whitespace();
+            Some((it.next()?.to_string(), it.next()?.to_string()))
+        })
+        .collect()
+}
+
+/// A `mss` command with the iceoryx2 prefix set.
+pub fn mss(prefix: &str) -> Command {
+    let mut c = Command::new(bin("mss"));
+    c.env("MSS_IPC_PREFIX", prefix);
+    c
+}

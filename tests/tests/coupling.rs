@@ -1,0 +1,353 @@
+//! The iceoryx2 backend driven from this test process (the macro side) with synthetic κ
+//! fields, against real `mss worker` / `micro-worker` processes.
+
+use macro_solver::bench_coupling::{bench_params, synthetic_kappa};
+use macro_solver::coupling::{Coupling, IceoryxPool, InProcess, PoolOptions, WorkerSource};
+use micro_pool::math::{Mat3, Real};
+use micro_pool::models::ucm::UcmParams;
+use micro_pool::{Diagnostics, ModelParams, StepCtx};
+use mss_tests::*;
+use std::path::Path;
+use std::time::Duration;
+
+fn options(prefix: &str, run_dir: &Path, count: usize, exe: &str) -> PoolOptions {
+    let mut o = PoolOptions::spawn(count, run_dir);
+    o.workers = WorkerSource::Spawn {
+        count,
+        exe: Some(bin(exe)),
+        threads: Some(1),
+    };
+    o.prefix = Some(prefix.to_string());
+    o
+}
+
+/// σ(p) of every step and the final diagnostics.
+fn trace(
+    c: &mut dyn Coupling,
+    n: usize,
+    steps: u64,
+    dt: Real,
+) -> (Vec<Vec<Mat3>>, Vec<Diagnostics>) {
+    let mut kappa = vec![Mat3::zeros(); n];
+    let mut sigma = vec![Mat3::zeros(); n];
+    let mut out = Vec::new();
+    for step in 0..steps {
+        let t = step as Real * dt;
+        kappa
+            .iter_mut()
+            .enumerate()
+            .for_each(|(i, k)| *k = synthetic_kappa(i, n, t));
+        c.step(
+            &StepCtx {
+                step,
+                time: t,
+                dt,
+                seed: 7,
+            },
+            &kappa,
+            &mut sigma,
+        )
+        .expect("step");
+        out.push(sigma.clone());
+    }
+    let mut d = vec![Diagnostics::default(); n];
+    c.diagnostics(&mut d).expect("diagnostics");
+    (out, d)
+}
+
+fn bits(v: &[Vec<Mat3>]) -> Vec<u64> {
+    v.iter()
+        .flat_map(|s| {
+            s.iter()
+                .flat_map(|m| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+        })
+        .collect()
+}
+
+fn determinism(model: &'static str) {
+    watchdog(model, move || {
+        let (n, steps, dt) = (301, 25, 2e-3);
+        let params = bench_params(model).unwrap();
+        let prefix = unique_prefix("det");
+        let mut inproc = InProcess::new(&params, n, 7).unwrap();
+        let (reference, ref_diag) = trace(&mut inproc, n, steps, dt);
+        assert!(
+            reference.last().unwrap().iter().any(|m| m[(0, 1)] != 0.0),
+            "the flow does something"
+        );
+        // 1 and 2 workers of `mss worker`, 3 of the hand-start binary `micro-worker`.
+        for (count, exe) in [(1, "mss"), (2, "mss"), (3, "micro-worker")] {
+            let dir = TempDir::new("det");
+            let mut pool =
+                IceoryxPool::launch(&params, n, 7, options(&prefix, dir.path(), count, exe))
+                    .unwrap();
+            assert_eq!(pool.workers().len(), count);
+            let (got, diag) = trace(&mut pool, n, steps, dt);
+            pool.shutdown().unwrap();
+            assert!(
+                bits(&got) == bits(&reference),
+                "{model}: σ with {count} workers differs from in-process"
+            );
+            assert!(
+                diag == ref_diag,
+                "{model}: diagnostics with {count} workers differ"
+            );
+        }
+    })
+}
+
+#[test]
+fn oldroyd_b_in_process_one_and_two_workers_bit_identical() {
+    determinism("oldroyd-b");
+}
+
+#[test]
+fn stochastic_dumbbells_in_process_one_and_two_workers_bit_identical() {
+    determinism("hookean-dumbbell");
+}
+
+/// Start-up of simple shear v_x = γ̇ y through the coupled path against the analytic
+/// Oldroyd-B/UCM solution (Bird, Armstrong & Hassager 1987, §5.2):
+/// σxy = G λ γ̇ (1 − e^{−t/λ}), N1 = 2 G λ² γ̇² [1 − e^{−t/λ} (1 + t/λ)].
+/// A transposed κ (v_y = γ̇ x) gives N1 < 0, so the sign check catches it.
+#[test]
+fn simple_shear_through_workers_gives_positive_shear_stress_and_n1() {
+    watchdog("simple shear", || {
+        let (n, dt, steps, rate, lambda) = (64, 1e-3, 500u64, 2.0, 1.0);
+        let params = ModelParams::OldroydB(UcmParams { lambda, g: 1.0 });
+        let prefix = unique_prefix("shear");
+        let dir = TempDir::new("shear");
+        let mut pool =
+            IceoryxPool::launch(&params, n, 1, options(&prefix, dir.path(), 2, "mss")).unwrap();
+        let mut k = Mat3::zeros();
+        k[(0, 1)] = rate; // κ_xy = ∂v_x/∂y
+        let kappa = vec![k; n];
+        let mut sigma = vec![Mat3::zeros(); n];
+        for step in 0..steps {
+            let ctx = StepCtx {
+                step,
+                time: step as Real * dt,
+                dt,
+                seed: 1,
+            };
+            pool.step(&ctx, &kappa, &mut sigma).unwrap();
+        }
+        pool.shutdown().unwrap();
+        let t = steps as Real * dt;
+        let sxy = lambda * rate * (1.0 - (-t / lambda).exp());
+        let n1 =
+            2.0 * lambda * lambda * rate * rate * (1.0 - (-t / lambda).exp() * (1.0 + t / lambda));
+        for s in &sigma {
+            assert!(
+                s[(0, 1)] > 0.0 && s[(0, 0)] - s[(1, 1)] > 0.0,
+                "σxy and N1 must be positive: {s}"
+            );
+            // Second-order splitting at Δt = 1e-3 λ: relative error ~1e-6; 1e-4 leaves margin.
+            assert!(
+                (s[(0, 1)] - sxy).abs() < 1e-4 * sxy,
+                "σxy {} vs analytic {sxy}",
+                s[(0, 1)]
+            );
+            assert!(
+                (s[(0, 0)] - s[(1, 1)] - n1).abs() < 1e-4 * n1,
+                "N1 vs analytic {n1}"
+            );
+        }
+    })
+}
+
+#[test]
+fn killed_worker_stops_the_run_naming_worker_and_step_and_the_next_run_is_clean() {
+    watchdog("kill a worker", || {
+        let params = bench_params("oldroyd-b").unwrap();
+        let n = 200;
+        let prefix = unique_prefix("kill");
+        let dir = TempDir::new("kill");
+        let mut pool =
+            IceoryxPool::launch(&params, n, 3, options(&prefix, dir.path(), 2, "mss")).unwrap();
+        let kappa = vec![synthetic_kappa(0, 1, 0.0); n];
+        let mut sigma = vec![Mat3::zeros(); n];
+        for step in 0..5 {
+            pool.step(
+                &StepCtx {
+                    step,
+                    time: 0.0,
+                    dt: 1e-3,
+                    seed: 3,
+                },
+                &kappa,
+                &mut sigma,
+            )
+            .unwrap();
+        }
+        let victim = pool.workers()[1].clone();
+        let survivor = pool.workers()[0].pid;
+        kill9(victim.pid);
+        let e = pool
+            .step(
+                &StepCtx {
+                    step: 5,
+                    time: 0.0,
+                    dt: 1e-3,
+                    seed: 3,
+                },
+                &kappa,
+                &mut sigma,
+            )
+            .unwrap_err();
+        let msg = e.to_string();
+        eprintln!("the run stopped with: {msg}");
+        assert!(
+            msg.contains("worker 1") && msg.contains(&format!("pid {}", victim.pid)),
+            "{msg}"
+        );
+        assert!(msg.contains("step 5") && msg.contains("SIGKILL"), "{msg}");
+        // The pool refuses further steps, and stops the surviving worker.
+        assert!(
+            pool.step(
+                &StepCtx {
+                    step: 6,
+                    time: 0.0,
+                    dt: 1e-3,
+                    seed: 3
+                },
+                &kappa,
+                &mut sigma
+            )
+            .is_err()
+        );
+        drop(pool);
+        wait_exited(&[survivor], "surviving worker after the failed run");
+
+        // The next run under the same prefix works and leaves no data segment behind.
+        let dir2 = TempDir::new("kill2");
+        let mut pool =
+            IceoryxPool::launch(&params, n, 3, options(&prefix, dir2.path(), 2, "mss")).unwrap();
+        for step in 0..3 {
+            pool.step(
+                &StepCtx {
+                    step,
+                    time: 0.0,
+                    dt: 1e-3,
+                    seed: 3,
+                },
+                &kappa,
+                &mut sigma,
+            )
+            .unwrap();
+        }
+        let pids: Vec<u32> = pool.workers().iter().map(|w| w.pid).collect();
+        pool.shutdown().unwrap();
+        drop(pool);
+        wait_exited(&pids, "workers of the clean run");
+        assert_eq!(
+            shm_data_files(&prefix),
+            Vec::<String>::new(),
+            "stale shared memory of prefix {prefix}"
+        );
+    })
+}
+
+#[test]
+fn missing_or_crashing_worker_binary_fails_fast_with_a_clear_message() {
+    watchdog("bad worker binary", || {
+        let params = bench_params("oldroyd-b").unwrap();
+        let prefix = unique_prefix("bad");
+        let dir = TempDir::new("bad");
+        let mut o = options(&prefix, dir.path(), 2, "mss");
+        o.workers = WorkerSource::Spawn {
+            count: 2,
+            exe: Some("/nonexistent/mss".into()),
+            threads: None,
+        };
+        let e = IceoryxPool::launch(&params, 10, 1, o)
+            .err()
+            .expect("a missing binary must fail");
+        assert!(
+            e.to_string()
+                .contains("cannot start worker 0: `/nonexistent/mss`"),
+            "{e}"
+        );
+
+        let mut o = options(&prefix, dir.path(), 2, "mss");
+        o.workers = WorkerSource::Spawn {
+            count: 2,
+            exe: Some("/bin/false".into()),
+            threads: None,
+        };
+        let e = IceoryxPool::launch(&params, 10, 1, o)
+            .err()
+            .expect("a crashing binary must fail");
+        let msg = e.to_string();
+        eprintln!("crashing worker binary: {msg}");
+        assert!(
+            msg.contains("exited with code 1 before the first step"),
+            "{msg}"
+        );
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
+
+#[test]
+fn external_workers_that_never_come_time_out_with_a_hint() {
+    watchdog("registration timeout", || {
+        let params = bench_params("oldroyd-b").unwrap();
+        let prefix = unique_prefix("late");
+        let dir = TempDir::new("late");
+        let mut o = options(&prefix, dir.path(), 1, "mss");
+        o.workers = WorkerSource::External { count: 2 };
+        o.register_timeout = Duration::from_millis(500);
+        let e = IceoryxPool::launch(&params, 10, 1, o)
+            .err()
+            .expect("no workers: timeout");
+        let msg = e.to_string();
+        assert!(msg.contains("only 0 of 2 workers registered"), "{msg}");
+        assert!(msg.contains("micro-worker --run-dir"), "{msg}");
+    })
+}
+
+#[test]
+fn services_of_a_live_run_are_listed() {
+    watchdog("mss services", || {
+        let params = bench_params("oldroyd-b").unwrap();
+        let prefix = unique_prefix("svc");
+        let dir = TempDir::new("svc");
+        let pool =
+            IceoryxPool::launch(&params, 10, 1, options(&prefix, dir.path(), 2, "mss")).unwrap();
+        let out = run_watched(mss(&prefix).arg("services").arg(dir.path()), "mss services");
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "{text}{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let run = pool.run_id().to_string();
+        assert!(
+            text.contains(&format!(
+                "alive  pid {:<8} mss/{run}/macro",
+                std::process::id()
+            )),
+            "{text}"
+        );
+        assert_eq!(
+            text.matches(&format!("mss/{run}/worker/")).count(),
+            2,
+            "{text}"
+        );
+        for ch in [
+            "kappa",
+            "sigma",
+            "diagnostics",
+            "control",
+            "worker-msg",
+            "wake-workers",
+            "wake-macro",
+        ] {
+            assert!(
+                text.contains(&format!("mss/{run}/{ch} ")),
+                "{ch} missing: {text}"
+            );
+        }
+        drop(pool);
+    })
+}
