@@ -22,8 +22,8 @@ pub struct Args {
     /// Fluid particles (3304: the quickstart channel).
     #[arg(long, default_value_t = 3304)]
     pub particles: usize,
-    /// Worker counts to measure, comma separated (0: in-process only).
-    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    /// Worker counts to measure, comma separated (0: the in-process backend).
+    #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     pub workers: Vec<usize>,
     /// Wait for K hand-started workers (`micro-worker --run-dir RUN_DIR`) instead.
     #[arg(long, value_name = "K")]
@@ -187,15 +187,17 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         args.repeats.max(1),
         args.warmup
     );
-    let mut inproc = InProcess::new(&params, n, args.seed)?;
-    let f0 = drive(&mut inproc, args, |_| None)?;
-    println!(
-        "in-process micro step ({} threads): {:9.1} µs",
-        rayon::current_num_threads(),
-        f0.round_trip
-    );
-    if args.checksum {
-        println!("sigma-hash workers=0 {:016x}", f0.hash);
+    if args.workers.contains(&0) {
+        let mut inproc = InProcess::new(&params, n, args.seed)?;
+        let f0 = drive(&mut inproc, args, |_| None)?;
+        println!(
+            "in-process micro step ({} threads): {:.1} µs",
+            rayon::current_num_threads(),
+            f0.round_trip
+        );
+        if args.checksum {
+            println!("sigma-hash workers=0 {:016x}", f0.hash);
+        }
     }
     let configs: Vec<WorkerSource> = match args.external_workers {
         Some(k) => vec![WorkerSource::External { count: k }],

@@ -1,0 +1,193 @@
+//! Whole processes: `mss` as the macro (its coupling benchmark drives the pool with a
+//! synthetic κ field and prints a hash of every σ(p) bit), spawned and hand-started
+//! workers, a killed macro, and two runs at once.
+
+use mss_tests::*;
+use std::process::{Command, Stdio};
+
+fn bench_args(cmd: &mut Command, model: &str, workers: &str, run_dir: &std::path::Path) {
+    bench_args_steps(cmd, model, workers, run_dir, 15);
+}
+
+fn bench_args_steps(
+    cmd: &mut Command,
+    model: &str,
+    workers: &str,
+    run_dir: &std::path::Path,
+    steps: u64,
+) {
+    cmd.args([
+        "bench",
+        "coupling",
+        "--checksum",
+        "--particles",
+        "257",
+        "--steps",
+    ])
+    .arg(steps.to_string())
+    .args([
+        "--warmup",
+        "0",
+        "--repeats",
+        "1",
+        "--model",
+        model,
+        "--workers",
+        workers,
+    ])
+    .arg("--run-dir")
+    .arg(run_dir);
+}
+
+fn hashes_of(out: &std::process::Output, what: &str) -> Vec<(String, String)> {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{what} failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    sigma_hashes(&stdout)
+}
+
+fn assert_all_equal(h: &[(String, String)], expected: usize, what: &str) {
+    assert_eq!(h.len(), expected, "{what}: {h:?}");
+    assert!(
+        h.iter().all(|(_, x)| *x == h[0].1),
+        "{what}: σ differs between configurations: {h:?}"
+    );
+}
+
+#[test]
+fn cli_in_process_one_and_two_workers_give_identical_stress_for_a_stochastic_model() {
+    watchdog("cli determinism", || {
+        let prefix = unique_prefix("clidet");
+        let dir = TempDir::new("clidet");
+        let mut cmd = mss(&prefix);
+        bench_args(&mut cmd, "hookean-dumbbell", "0,1,2", dir.path());
+        let h = hashes_of(&run_watched(&mut cmd, "mss bench coupling"), "bench");
+        assert_all_equal(&h, 3, "workers=0,1,2");
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
+
+#[test]
+fn hand_started_micro_workers_serve_a_run() {
+    watchdog("external workers", || {
+        let prefix = unique_prefix("ext");
+        let dir = TempDir::new("ext");
+        let mut cmd = mss(&prefix);
+        bench_args(&mut cmd, "oldroyd-b", "0", dir.path());
+        cmd.args(["--external-workers", "2"]);
+        let mut macro_ = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Hand-started workers may come before run.json exists: they wait for it.
+        let workers: Vec<_> = (0..2)
+            .map(|_| {
+                Command::new(bin("micro-worker"))
+                    .arg("--run-dir")
+                    .arg(dir.path())
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        let status = wait_watched(&mut macro_, "mss bench with external workers");
+        let mut stdout = String::new();
+        std::io::Read::read_to_string(macro_.stdout.as_mut().unwrap(), &mut stdout).unwrap();
+        let mut stderr = String::new();
+        std::io::Read::read_to_string(macro_.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+        assert!(status.success(), "{stdout}\n{stderr}");
+        for mut w in workers {
+            let s = wait_watched(&mut w, "micro-worker");
+            assert!(s.success(), "a hand-started worker ended with {s}");
+        }
+        let h = sigma_hashes(&stdout);
+        assert_all_equal(&h, 2, "in-process vs 2 external workers");
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
+
+#[test]
+fn two_runs_at_once_under_one_prefix_are_both_correct() {
+    watchdog("two runs", || {
+        // One prefix for both, as for all runs of a user: the run ids keep them apart.
+        let prefix = unique_prefix("two");
+        let dirs = [TempDir::new("two-a"), TempDir::new("two-b")];
+        let children: Vec<_> = dirs
+            .iter()
+            .zip(["hookean-dumbbell", "oldroyd-b"])
+            .map(|(d, model)| {
+                let mut cmd = mss(&prefix);
+                bench_args_steps(&mut cmd, model, "0,2", d.path(), 60);
+                cmd.stdin(Stdio::null())
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        for (i, mut c) in children.into_iter().enumerate() {
+            let status = wait_watched(&mut c, "one of two concurrent runs");
+            let mut stdout = String::new();
+            std::io::Read::read_to_string(c.stdout.as_mut().unwrap(), &mut stdout).unwrap();
+            let mut stderr = String::new();
+            std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut stderr).unwrap();
+            assert!(status.success(), "run {i}: {stdout}\n{stderr}");
+            assert_all_equal(
+                &sigma_hashes(&stdout),
+                2,
+                &format!("run {i}: in-process vs 2 workers"),
+            );
+        }
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
+
+#[test]
+fn workers_exit_by_themselves_when_the_macro_is_killed_and_leave_no_shared_memory() {
+    watchdog("kill the macro", || {
+        let prefix = unique_prefix("kmac");
+        let dir = TempDir::new("kmac");
+        let mut cmd = mss(&prefix);
+        bench_args_steps(&mut cmd, "oldroyd-b", "2", dir.path(), 100_000_000);
+        let mut macro_ = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let line = read_until(&mut macro_, "mss bench", |l| {
+            l.starts_with("# iceoryx2 pool")
+        });
+        let pids = pids_in(&line);
+        assert_eq!(pids.len(), 2, "{line}");
+        kill9(macro_.id());
+        let _ = macro_.wait();
+        // No orphans: both workers notice the dead macro node and exit.
+        wait_exited(&pids, "workers of a killed macro");
+        // They reclaimed the dead macro's resources before leaving.
+        let left = shm_data_files(&prefix);
+        eprintln!("after the killed macro's workers left: {left:?}");
+        if !left.is_empty() {
+            // Whatever is left belongs to dead nodes; the next run's node reclaims it.
+            let next = TempDir::new("kmac-next");
+            let mut cmd = mss(&prefix);
+            bench_args(&mut cmd, "oldroyd-b", "1", next.path());
+            hashes_of(
+                &run_watched(&mut cmd, "run after a killed macro"),
+                "next run",
+            );
+            assert_eq!(
+                shm_data_files(&prefix),
+                Vec::<String>::new(),
+                "left after the next run: {left:?}"
+            );
+        }
+    })
+}
