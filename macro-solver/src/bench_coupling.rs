@@ -56,6 +56,9 @@ pub struct Args {
     /// Worker binary (default: this `mss`).
     #[arg(long)]
     pub worker_exe: Option<PathBuf>,
+    /// Steps of the real Oldroyd-B SPH channel per repeat (0: skip that part).
+    #[arg(long, default_value_t = 100)]
+    pub channel_steps: u64,
     /// Print a hash of every σ(p) bit of every step (determinism checks) per configuration.
     #[arg(long)]
     pub checksum: bool,
@@ -260,8 +263,72 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         }
     }
     println!(
-        "share = coupling / (SPH {:.0} µs [target, not measured here] + worker compute + coupling); targets: round trip overhead ≤ 100 µs, share ≤ 5 %",
+        "share = coupling / (SPH {:.0} µs [--sph-us] + worker compute + coupling); targets: coupling ≤ 100 µs per step, share ≤ 5 %",
         args.sph_us
     );
+    if args.channel_steps > 0 && args.external_workers.is_none() {
+        channel(args, &base_dir)?;
+    }
+    Ok(())
+}
+
+/// The Oldroyd-B channel of the SPH benchmark (3304 fluid particles), coupled through
+/// the pool: the whole step is measured, so SPH = step − round trip.
+fn channel(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
+    use crate::solver::{Params, Solver};
+    let cfg = crate::bench::channel_scene("oldroyd-b");
+    let geom = crate::run::geometry(&cfg);
+    let nf = geom.fluid.len();
+    println!(
+        "Oldroyd-B channel, real SPH step ({nf} fluid particles, {} threads in the macro), {} steps x {} repeats; medians",
+        rayon::current_num_threads(),
+        args.channel_steps,
+        args.repeats.max(1)
+    );
+    println!(
+        "{:>8} {:>10} {:>9} {:>14} {:>17} {:>12} {:>15}",
+        "workers",
+        "step µs",
+        "SPH µs",
+        "round trip µs",
+        "worker compute µs",
+        "coupling µs",
+        "coupling share"
+    );
+    for &count in args.workers.iter().filter(|w| **w > 0) {
+        let mut opts = PoolOptions::spawn(count, base_dir.join(format!("channel-w{count}")));
+        opts.workers = WorkerSource::Spawn {
+            count,
+            exe: args.worker_exe.clone(),
+            threads: None,
+        };
+        let mut pool = IceoryxPool::launch(&cfg.raw.model, nf, cfg.raw.seed, opts)?;
+        let mut solver = Solver::new(Params::from_config(&cfg), geom.clone(), cfg.h, pool.eta0());
+        for _ in 0..20 {
+            solver.step(&mut pool)?;
+        }
+        let (mut step, mut sph, mut rt, mut comp, mut coup) =
+            (vec![], vec![], vec![], vec![], vec![]);
+        for _ in 0..args.repeats.max(1) * args.channel_steps as usize {
+            let t0 = Instant::now();
+            solver.step(&mut pool)?;
+            let total = t0.elapsed();
+            let t = pool.last_timing();
+            step.push(total.as_secs_f64() * 1e6);
+            sph.push(total.saturating_sub(t.round_trip).as_secs_f64() * 1e6);
+            rt.push(t.round_trip.as_secs_f64() * 1e6);
+            comp.push(t.max_compute.as_secs_f64() * 1e6);
+            coup.push(t.round_trip.saturating_sub(t.max_compute).as_secs_f64() * 1e6);
+        }
+        pool.shutdown()?;
+        let (st, cp) = (median(&mut step), median(&mut coup));
+        println!(
+            "{count:>8} {st:>10.1} {:>9.1} {:>14.1} {:>17.1} {cp:>12.1} {:>13.2} %",
+            median(&mut sph),
+            median(&mut rt),
+            median(&mut comp),
+            100.0 * cp / st
+        );
+    }
     Ok(())
 }

@@ -1,25 +1,64 @@
-//! `mss`: the one entry point of the two-scale melt simulation.
+//! `mss`: the one entry point: run a scene, check a config, benchmark.
 
+use anyhow::Context;
 use clap::{Parser, Subcommand};
+use macro_solver::config::Config;
+use macro_solver::run::{RunOptions, run};
 use std::path::PathBuf;
+use std::process::ExitCode;
 
-/// Two-scale simulation of entangled polymer melt flow.
-#[derive(Debug, Parser)]
-#[command(name = "mss", version, about)]
+#[derive(Parser)]
+#[command(
+    name = "mss",
+    version,
+    about = "Two-scale simulation of entangled polymer melt flows (SPH + slip-link)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
 }
 
-#[derive(Debug, Subcommand)]
+#[derive(Subcommand)]
 enum Command {
+    /// Run a scene (default: the built-in quickstart scene).
+    Run {
+        /// Scene config (TOML). Without it: configs/quickstart.toml, built in.
+        config: Option<PathBuf>,
+        /// Run directory (default: runs/<scene name>).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Plain log lines instead of a progress bar.
+        #[arg(long)]
+        no_progress: bool,
+        /// Micro workers to spawn (0: the model runs in this process; default: one per
+        /// core; a Newtonian scene starts none).
+        #[arg(long, value_name = "N")]
+        workers: Option<usize>,
+        /// Wait for K hand-started workers (`micro-worker --run-dir RUN_DIR`) instead.
+        #[arg(long, value_name = "K", conflicts_with = "workers")]
+        external_workers: Option<usize>,
+    },
+    /// Validate a config; print the resolved parameters and the time-step limits.
+    Check {
+        /// Scene config (TOML).
+        config: PathBuf,
+    },
+    /// Run a scene at several resolutions and print the error table (analytic scenes).
+    Converge {
+        /// Scene config (TOML) with an analytic solution.
+        config: PathBuf,
+        /// Resolutions r (particle spacing b/r).
+        #[arg(long, num_args = 1.., default_values_t = [1, 2, 4])]
+        resolutions: Vec<u32>,
+        /// Parent directory of the runs.
+        #[arg(long, default_value = "runs/converge")]
+        out: PathBuf,
+    },
+    /// Benchmarks that print figures.
+    #[command(subcommand)]
+    Bench(macro_solver::bench::BenchCommand),
     /// Serve a particle range of a run's micro model (what `mss run` spawns).
     Worker(micro_pool::worker::WorkerArgs),
-    /// Benchmarks.
-    Bench {
-        #[command(subcommand)]
-        what: Bench,
-    },
     /// List the iceoryx2 nodes and services of a run.
     Services {
         /// The run directory (holds run.json).
@@ -27,28 +66,63 @@ enum Command {
     },
 }
 
-#[derive(Debug, Subcommand)]
-enum Bench {
-    /// Per-step cost of the iceoryx2 coupling against the micro compute time.
-    Coupling(macro_solver::bench_coupling::Args),
+fn load(config: Option<&PathBuf>) -> anyhow::Result<Config> {
+    Ok(match config {
+        Some(p) => Config::from_file(p)?,
+        None => Config::default_scene(),
+    })
 }
 
-fn main() {
+fn main_inner() -> anyhow::Result<()> {
     let cli = Cli::parse();
-    let result = match cli.command {
+    match cli.command {
+        Command::Run {
+            config,
+            out,
+            no_progress,
+            workers,
+            external_workers,
+        } => {
+            let cfg = load(config.as_ref())?;
+            let mut opts = RunOptions::for_config(&cfg);
+            opts.backend = macro_solver::run::Backend::from_flags(workers, external_workers);
+            if let Some(o) = out {
+                opts.out = o;
+            }
+            opts.progress = opts.progress && !no_progress;
+            let s = run(&cfg, &opts)
+                .with_context(|| format!("run directory {}", opts.out.display()))?;
+            println!("{}", macro_solver::report::one_screen(&s, &opts.out));
+        }
+        Command::Check { config } => {
+            let cfg = load(Some(&config))?;
+            println!("{}", macro_solver::report::check(&cfg));
+        }
+        Command::Converge {
+            config,
+            resolutions,
+            out,
+        } => {
+            let cfg = load(Some(&config))?;
+            let s = macro_solver::study::converge(&cfg, &resolutions, &out)?;
+            println!("{}", macro_solver::study::table(&cfg, &resolutions, &s));
+        }
+        Command::Bench(b) => macro_solver::bench::run(b)?,
         Command::Worker(args) => {
             let r = micro_pool::worker::run(&args);
             std::process::exit(micro_pool::worker::exit_code(&r));
         }
-        Command::Bench {
-            what: Bench::Coupling(args),
-        } => macro_solver::bench_coupling::run(&args),
-        Command::Services { run_dir } => {
-            macro_solver::services::report(&run_dir).map(|r| print!("{r}"))
+        Command::Services { run_dir } => print!("{}", macro_solver::services::report(&run_dir)?),
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match main_inner() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
         }
-    };
-    if let Err(e) = result {
-        eprintln!("mss: error: {e:#}");
-        std::process::exit(1);
     }
 }

@@ -314,7 +314,10 @@ fn services_of_a_live_run_are_listed() {
         let dir = TempDir::new("svc");
         let pool =
             IceoryxPool::launch(&params, 10, 1, options(&prefix, dir.path(), 2, "mss")).unwrap();
-        let out = run_watched(mss(&prefix).arg("services").arg(dir.path()), "mss services");
+        let out = run_watched(
+            mss_cmd(&prefix).arg("services").arg(dir.path()),
+            "mss services",
+        );
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(
             out.status.success(),

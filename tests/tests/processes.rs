@@ -62,7 +62,7 @@ fn cli_in_process_one_and_two_workers_give_identical_stress_for_a_stochastic_mod
     watchdog("cli determinism", || {
         let prefix = unique_prefix("clidet");
         let dir = TempDir::new("clidet");
-        let mut cmd = mss(&prefix);
+        let mut cmd = mss_cmd(&prefix);
         bench_args(&mut cmd, "hookean-dumbbell", "0,1,2", dir.path());
         let h = hashes_of(&run_watched(&mut cmd, "mss bench coupling"), "bench");
         assert_all_equal(&h, 3, "workers=0,1,2");
@@ -75,7 +75,7 @@ fn hand_started_micro_workers_serve_a_run() {
     watchdog("external workers", || {
         let prefix = unique_prefix("ext");
         let dir = TempDir::new("ext");
-        let mut cmd = mss(&prefix);
+        let mut cmd = mss_cmd(&prefix);
         bench_args(&mut cmd, "oldroyd-b", "0", dir.path());
         cmd.args(["--external-workers", "2"]);
         let mut macro_ = cmd
@@ -123,7 +123,7 @@ fn two_runs_at_once_under_one_prefix_are_both_correct() {
             .iter()
             .zip(["hookean-dumbbell", "oldroyd-b"])
             .map(|(d, model)| {
-                let mut cmd = mss(&prefix);
+                let mut cmd = mss_cmd(&prefix);
                 bench_args_steps(&mut cmd, model, "0,2", d.path(), 60);
                 cmd.stdin(Stdio::null())
                     .stdout(Stdio::piped())
@@ -154,7 +154,7 @@ fn workers_exit_by_themselves_when_the_macro_is_killed_and_leave_no_shared_memor
     watchdog("kill the macro", || {
         let prefix = unique_prefix("kmac");
         let dir = TempDir::new("kmac");
-        let mut cmd = mss(&prefix);
+        let mut cmd = mss_cmd(&prefix);
         bench_args_steps(&mut cmd, "oldroyd-b", "2", dir.path(), 100_000_000);
         let mut macro_ = cmd
             .stdin(Stdio::null())
@@ -177,7 +177,7 @@ fn workers_exit_by_themselves_when_the_macro_is_killed_and_leave_no_shared_memor
         if !left.is_empty() {
             // Whatever is left belongs to dead nodes; the next run's node reclaims it.
             let next = TempDir::new("kmac-next");
-            let mut cmd = mss(&prefix);
+            let mut cmd = mss_cmd(&prefix);
             bench_args(&mut cmd, "oldroyd-b", "1", next.path());
             hashes_of(
                 &run_watched(&mut cmd, "run after a killed macro"),

@@ -1,0 +1,510 @@
+//! The macro time step (SPEC §2): summation density, EOS, mirrored walls, MSPH κ, micro
+//! stress, MSPH ∇·(σ − P I), symplectic Euler with XSPH, then particle shifting.
+//!
+//! One stress evaluation per step, as the paper does it: κ_n from (x_n, v_n); the micro
+//! models advance over [t_n, t_n+1] under κ_n and return σ(p)_{n+1}; v_{n+1} uses that
+//! stress and the pressure of x_n; x_{n+1} = x_n + Δt (v_{n+1} + XSPH); then shifting.
+//!
+//! Density: summation, ρ_i = m Σ_j W_ij over fluid and wall particles, with the particle
+//! mass m chosen so that the initial lattice has ρ = 1 exactly. Summation cannot drift
+//! (continuity would accumulate round-off and shifting errors over 10⁵ steps) and the
+//! walls fill every support, so it has no free-surface deficit here.
+
+use crate::config::{Config, ShiftingLaw, WallVelocity};
+use crate::coupling::{Coupling, CouplingError};
+use crate::geometry::{Geometry, wrap};
+use crate::sph::cells::{CellList, Neighbours};
+use crate::sph::kernel::Wendland;
+use crate::sph::msph::Msph;
+use crate::sph::{eos, fickian_shifting, walls, xsph, xu_shifting};
+use micro_pool::StepCtx;
+use micro_pool::math::{Mat3, Real, Vec2};
+use rayon::prelude::*;
+
+/// Why a run stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum SolverError {
+    /// A field became NaN or infinite.
+    #[error(
+        "step {step} (t = {time:.4} τe): {quantity} of fluid particle {particle} is not finite ({value}); the run is unstable (check Δt against `mss check`)"
+    )]
+    NonFinite {
+        /// Step.
+        step: u64,
+        /// Time.
+        time: Real,
+        /// Particle.
+        particle: usize,
+        /// Which field.
+        quantity: &'static str,
+        /// Its value.
+        value: String,
+    },
+    /// Density left the weakly compressible regime.
+    #[error(
+        "step {step} (t = {time:.4} τe): density of fluid particle {particle} is {rho:.5}, |ρ − 1| = {dev:.3e} exceeds sph.max-density-deviation = {bound}: the run is unstable (check Δt with `mss check`) or too compressible (raise C3)"
+    )]
+    DensityDrift {
+        /// Step.
+        step: u64,
+        /// Time.
+        time: Real,
+        /// Particle.
+        particle: usize,
+        /// Its density.
+        rho: Real,
+        /// |ρ − 1|.
+        dev: Real,
+        /// The bound.
+        bound: Real,
+    },
+    /// A particle went through a wall.
+    #[error(
+        "step {step} (t = {time:.4} τe): fluid particle {particle} left the fluid region at ({x:.3}, {y:.3}); the run is unstable"
+    )]
+    Escaped {
+        /// Step.
+        step: u64,
+        /// Time.
+        time: Real,
+        /// Particle.
+        particle: usize,
+        /// Position.
+        x: Real,
+        /// Position.
+        y: Real,
+    },
+    /// The micro side failed.
+    #[error("step {step}: {source}")]
+    Coupling {
+        /// Step.
+        step: u64,
+        /// Cause.
+        source: CouplingError,
+    },
+}
+
+/// Per-step figures the run loop records.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepInfo {
+    /// max_i |ρ_i − 1| of this step.
+    pub density_max: Real,
+    /// rms_i |ρ_i − 1| of this step.
+    pub density_rms: Real,
+    /// MSPH systems that fell back to plain SPH (fluid and mirror points).
+    pub fallbacks: usize,
+}
+
+/// Numerical parameters the step needs.
+#[derive(Debug, Clone)]
+pub struct Params {
+    /// C1.
+    pub c1: Real,
+    /// C2.
+    pub c2: Real,
+    /// C3.
+    pub c3: Real,
+    /// Body force.
+    pub force: Vec2,
+    /// XSPH ε1.
+    pub xsph: Real,
+    /// Shifting law.
+    pub shifting_law: ShiftingLaw,
+    /// Shifting coefficient.
+    pub shifting: Real,
+    /// Smoothing length.
+    pub h: Real,
+    /// Wall velocity interpolation.
+    pub wall_velocity: WallVelocity,
+    /// Density bound.
+    pub max_density_deviation: Real,
+    /// Time step.
+    pub dt: Real,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl Params {
+    /// From a validated config.
+    pub fn from_config(c: &Config) -> Self {
+        let r = &c.raw;
+        Params {
+            c1: r.physics.c1,
+            c2: r.physics.c2,
+            c3: r.physics.c3,
+            force: Vec2::new(r.physics.force[0], r.physics.force[1]),
+            xsph: r.sph.xsph,
+            shifting_law: r.sph.shifting_law,
+            shifting: r.sph.shifting,
+            h: c.h,
+            wall_velocity: r.sph.wall_velocity,
+            max_density_deviation: r.sph.max_density_deviation,
+            dt: c.dt,
+            seed: r.seed,
+        }
+    }
+}
+
+/// The macro state (structure of arrays) and the step's work arrays.
+pub struct Solver {
+    /// Parameters.
+    pub params: Params,
+    /// Kernel.
+    pub kernel: Wendland,
+    /// Geometry (walls and mirrors fixed).
+    pub geom: Geometry,
+    /// Particle mass (per unit depth), set so the initial lattice has ρ = 1.
+    pub mass: Real,
+    /// Fluid positions.
+    pub x: Vec<Vec2>,
+    /// Fluid velocities.
+    pub v: Vec<Vec2>,
+    /// Fluid densities (of the last step's positions).
+    pub rho: Vec<Real>,
+    /// Fluid pressures.
+    pub p: Vec<Real>,
+    /// Velocity gradient κ (3×3, zero z row and column).
+    pub kappa: Vec<Mat3>,
+    /// Polymer stress σ(p) from the micro model (σe, relative to equilibrium).
+    pub sigma_p: Vec<Mat3>,
+    /// Total deviatoric stress σ of eq 12 (xx, xy, yy), η0/τe units.
+    pub sigma: Vec<[Real; 3]>,
+    /// Wall velocities.
+    pub wall_v: Vec<Vec2>,
+    /// Wall total stress σ − P I.
+    pub wall_t: Vec<[Real; 3]>,
+    /// Step counter n.
+    pub step: u64,
+    /// Time t_n.
+    pub time: Real,
+    /// η0(p) of the coupled micro model.
+    pub eta0_p: Real,
+    all_x: Vec<Vec2>,
+    vol: Vec<Real>,
+    nb: Neighbours,
+    nb_mirror: Neighbours,
+    msph: Msph,
+    msph_mirror: Msph,
+    vel_all: Vec<[Real; 2]>,
+    t_all: Vec<[Real; 3]>,
+    grad_t: Vec<[(Real, Vec2); 3]>,
+    xsph_dv: Vec<Vec2>,
+    shift: Vec<Vec2>,
+}
+
+impl Solver {
+    /// A solver at rest on the geometry's lattice.
+    pub fn new(params: Params, geom: Geometry, h: Real, eta0_p: Real) -> Self {
+        let kernel = Wendland::new(h);
+        let nf = geom.fluid.len();
+        let nw = geom.wall.len();
+        // Mass from the lattice sum at an interior lattice point.
+        let s = geom.spacing;
+        let n = (kernel.support() / s).ceil() as i64 + 1;
+        let mut wsum = 0.0;
+        for i in -n..=n {
+            for j in -n..=n {
+                wsum += kernel.w(((i * i + j * j) as Real).sqrt() * s);
+            }
+        }
+        let mass = 1.0 / wsum;
+        let mut all_x = geom.fluid.clone();
+        all_x.extend_from_slice(&geom.wall);
+        Solver {
+            params,
+            kernel,
+            mass,
+            x: geom.fluid.clone(),
+            v: vec![Vec2::zeros(); nf],
+            rho: vec![1.0; nf],
+            p: vec![0.0; nf],
+            kappa: vec![Mat3::zeros(); nf],
+            sigma_p: vec![Mat3::zeros(); nf],
+            sigma: vec![[0.0; 3]; nf],
+            wall_v: vec![Vec2::zeros(); nw],
+            wall_t: vec![[0.0; 3]; nw],
+            step: 0,
+            time: 0.0,
+            eta0_p,
+            all_x,
+            vol: vec![mass; nf + nw],
+            nb: Neighbours::default(),
+            nb_mirror: Neighbours::default(),
+            msph: Msph::default(),
+            msph_mirror: Msph::default(),
+            vel_all: vec![[0.0; 2]; nf + nw],
+            t_all: vec![[0.0; 3]; nf + nw],
+            grad_t: vec![[(0.0, Vec2::zeros()); 3]; nf],
+            xsph_dv: vec![Vec2::zeros(); nf],
+            shift: vec![Vec2::zeros(); nf],
+            geom,
+        }
+    }
+
+    /// Number of fluid particles.
+    pub fn fluid_count(&self) -> usize {
+        self.x.len()
+    }
+
+    /// Volume V_i = m/ρ_i of fluid particle i.
+    pub fn volume(&self, i: usize) -> Real {
+        self.vol[i]
+    }
+
+    /// Advance one step, taking σ(p) from `coupling`.
+    ///
+    /// Passes over the neighbour pairs: the search (which also sums the density and the
+    /// shifting direction), the mirror points (wall velocity), the fluid MSPH systems
+    /// with the velocity gradient (XSPH comes from the same sums), the mirror points
+    /// again (wall stress), and the stress divergence.
+    pub fn step(&mut self, coupling: &mut dyn Coupling) -> Result<StepInfo, SolverError> {
+        let nf = self.x.len();
+        let nw = self.geom.wall.len();
+        let lx = self.geom.lx;
+        let prm = self.params.clone();
+        let (step, time) = (self.step, self.time);
+
+        // Neighbours of fluid particles (fluid + wall) and of mirror points (fluid only).
+        self.all_x[..nf].copy_from_slice(&self.x);
+        let cells = CellList::new(&self.all_x, lx, self.geom.y_range, self.kernel.support());
+        self.nb
+            .search(&cells, &self.all_x, nf + nw, &self.x, &self.kernel);
+        self.nb_mirror
+            .search(&cells, &self.all_x, nf, &self.geom.mirror, &self.kernel);
+
+        // Summation density, EOS, volumes.
+        let mass = self.mass;
+        let sums = &self.nb.sums;
+        self.rho
+            .par_iter_mut()
+            .zip(self.p.par_iter_mut())
+            .zip(self.vol[..nf].par_iter_mut())
+            .enumerate()
+            .for_each(|(i, ((r, p), v))| {
+                *r = mass * sums[i].w;
+                *p = eos::pressure(prm.c3, *r);
+                *v = mass / *r;
+            });
+        self.check_density(step, time)?;
+        let (dmax, dsum) = self
+            .rho
+            .par_iter()
+            .map(|r| {
+                let d = (r - 1.0).abs();
+                (d, d * d)
+            })
+            .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1 + b.1));
+
+        // Wall velocities from the mirror points.
+        for i in 0..nf {
+            self.vel_all[i] = [self.v[i].x, self.v[i].y];
+        }
+        let mut fallbacks = self.msph_mirror.build(&self.nb_mirror, &self.vol);
+        walls::velocity(
+            prm.wall_velocity,
+            &self.nb_mirror,
+            &self.msph_mirror,
+            &self.vol,
+            &self.vel_all[..nf],
+            &mut self.wall_v,
+        );
+        for w in 0..nw {
+            self.vel_all[nf + w] = [self.wall_v[w].x, self.wall_v[w].y];
+        }
+
+        // Fluid MSPH systems, κ, XSPH and shifting in one pass.
+        let umax = self
+            .v
+            .par_iter()
+            .map(|v| v.norm())
+            .reduce(|| 0.0, Real::max);
+        let (nb, vol, vel) = (&self.nb, &self.vol, &self.vel_all);
+        let spacing = self.geom.spacing;
+        self.msph.inv.resize(nf, None);
+        fallbacks += self
+            .msph
+            .inv
+            .par_iter_mut()
+            .zip(self.kappa.par_iter_mut())
+            .zip(self.xsph_dv.par_iter_mut())
+            .zip(self.shift.par_iter_mut())
+            .enumerate()
+            .map(|(i, (((inv, kap), xs), sh))| {
+                let m = Msph::system(i, nb, vol);
+                let rhs = Msph::gather(i, nb, vol, vel);
+                *inv = Msph::invert(&m);
+                let g = match *inv {
+                    Some(mi) => [mi * rhs[0], mi * rhs[1]].map(|x| Vec2::new(x.y, x.z)),
+                    None => {
+                        let r = Msph::fallback(i, nb, vol, vel, Some(&vel[i]));
+                        [r[0].1, r[1].1]
+                    }
+                };
+                *kap = Mat3::new(g[0].x, g[0].y, 0.0, g[1].x, g[1].y, 0.0, 0.0, 0.0, 0.0);
+                let vi = Vec2::new(vel[i][0], vel[i][1]);
+                *xs = xsph::correction(prm.xsph, Vec2::new(rhs[0].x, rhs[1].x), m[(0, 0)], vi);
+                *sh = match prm.shifting_law {
+                    ShiftingLaw::Xu => {
+                        xu_shifting::shift(prm.shifting, umax * prm.dt, spacing, &nb.sums[i])
+                    }
+                    ShiftingLaw::Fickian => fickian_shifting::shift(
+                        prm.shifting,
+                        prm.h,
+                        vi.norm(),
+                        prm.dt,
+                        Vec2::new(m[(1, 0)], m[(2, 0)]),
+                        spacing,
+                    ),
+                };
+                usize::from(inv.is_none())
+            })
+            .sum::<usize>();
+
+        // Micro stress under κ_n, then the total stress of eq 12.
+        let ctx = StepCtx {
+            step,
+            time,
+            dt: prm.dt,
+            seed: prm.seed,
+        };
+        coupling
+            .step(&ctx, &self.kappa, &mut self.sigma_p)
+            .map_err(|source| SolverError::Coupling { step, source })?;
+        let scale = (1.0 - prm.c2) / self.eta0_p;
+        let (sp, kap, pr) = (&self.sigma_p, &self.kappa, &self.p);
+        self.sigma
+            .par_iter_mut()
+            .zip(self.t_all[..nf].par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (s, t))| {
+                let (sp, k) = (&sp[i], &kap[i]);
+                *s = [
+                    scale * sp[(0, 0)] + prm.c2 * 2.0 * k[(0, 0)],
+                    scale * 0.5 * (sp[(0, 1)] + sp[(1, 0)]) + prm.c2 * (k[(0, 1)] + k[(1, 0)]),
+                    scale * sp[(1, 1)] + prm.c2 * 2.0 * k[(1, 1)],
+                ];
+                *t = [s[0] - pr[i], s[1], s[2] - pr[i]];
+            });
+        let (fluid_t, wall_t) = self.t_all.split_at_mut(nf);
+        walls::stress(
+            &self.nb_mirror,
+            &self.msph_mirror,
+            &self.vol,
+            fluid_t,
+            &self.geom,
+            wall_t,
+        );
+        self.msph
+            .solve(&self.nb, &self.vol, &self.t_all, true, &mut self.grad_t);
+
+        // Momentum, positions, shifting.
+        let dt = prm.dt;
+        let (gt, rho, xs, shv, kap) = (
+            &self.grad_t,
+            &self.rho,
+            &self.xsph_dv,
+            &self.shift,
+            &self.kappa,
+        );
+        self.x
+            .par_iter_mut()
+            .zip(self.v.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (x, v))| {
+                let g = &gt[i];
+                let div = Vec2::new(g[0].1.x + g[1].1.y, g[1].1.x + g[2].1.y);
+                let acc = (div / rho[i] + prm.force) / prm.c1;
+                let vn = *v + acc * dt;
+                let sh = shv[i];
+                let k = &kap[i];
+                let dv = Vec2::new(
+                    k[(0, 0)] * sh.x + k[(0, 1)] * sh.y,
+                    k[(1, 0)] * sh.x + k[(1, 1)] * sh.y,
+                );
+                let mut xn = *x + (vn + xs[i]) * dt + sh;
+                xn.x = wrap(xn.x, lx);
+                *x = xn;
+                *v = vn + dv;
+            });
+        self.check_fields(step + 1, time + dt)?;
+        self.step += 1;
+        self.time = time + dt;
+        Ok(StepInfo {
+            density_max: dmax,
+            density_rms: (dsum / nf as Real).sqrt(),
+            fallbacks,
+        })
+    }
+
+    fn check_density(&self, step: u64, time: Real) -> Result<(), SolverError> {
+        let bound = self.params.max_density_deviation;
+        let bad = self
+            .rho
+            .par_iter()
+            .position_first(|r| (r - 1.0).abs().is_nan() || (r - 1.0).abs() > bound);
+        if let Some(i) = bad {
+            let rho = self.rho[i];
+            if !rho.is_finite() {
+                return Err(SolverError::NonFinite {
+                    step,
+                    time,
+                    particle: i,
+                    quantity: "density",
+                    value: format!("{rho}"),
+                });
+            }
+            return Err(SolverError::DensityDrift {
+                step,
+                time,
+                particle: i,
+                rho,
+                dev: (rho - 1.0).abs(),
+                bound,
+            });
+        }
+        Ok(())
+    }
+
+    fn check_fields(&self, step: u64, time: Real) -> Result<(), SolverError> {
+        let bad = (0..self.x.len()).into_par_iter().find_first(|&i| {
+            let (x, v, s) = (self.x[i], self.v[i], self.sigma[i]);
+            let finite = v.x.is_finite() && v.y.is_finite() && x.x.is_finite() && x.y.is_finite();
+            !(finite && s.iter().all(|c| c.is_finite()) && self.geom.inside_fluid(x))
+        });
+        let Some(i) = bad else { return Ok(()) };
+        let (x, v, s) = (self.x[i], self.v[i], self.sigma[i]);
+        Err(if !(v.x.is_finite() && v.y.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "velocity",
+                value: format!("({}, {})", v.x, v.y),
+            }
+        } else if !(x.x.is_finite() && x.y.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "position",
+                value: format!("({}, {})", x.x, x.y),
+            }
+        } else if !s.iter().all(|c| c.is_finite()) {
+            SolverError::NonFinite {
+                step,
+                time,
+                particle: i,
+                quantity: "stress",
+                value: format!("{s:?}"),
+            }
+        } else {
+            SolverError::Escaped {
+                step,
+                time,
+                particle: i,
+                x: x.x,
+                y: x.y,
+            }
+        })
+    }
+}
