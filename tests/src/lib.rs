@@ -42,15 +42,17 @@ pub fn bin(name: &str) -> PathBuf {
 
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
-/// A file-name-safe iceoryx2 prefix unique to this test process and `tag`.
+/// The iceoryx2 prefix of the test `tag` (tags are unique per test). Stable across runs
+/// of the suite, so a crashed earlier run's dead nodes are reclaimed by the next one and
+/// /dev/shm keeps only one small management file per test; the /dev/shm assertions
+/// assume one suite at a time on the machine.
 pub fn unique_prefix(tag: &str) -> String {
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
     let tag: String = tag
         .chars()
         .filter(|c| c.is_ascii_alphanumeric())
-        .take(12)
+        .take(20)
         .collect();
-    format!("msst{}{tag}{n}_", std::process::id())
+    format!("msst_{tag}_")
 }
 
 /// A temporary directory removed on drop.

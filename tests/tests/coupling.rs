@@ -68,7 +68,7 @@ fn determinism(model: &'static str) {
     watchdog(model, move || {
         let (n, steps, dt) = (301, 25, 2e-3);
         let params = bench_params(model).unwrap();
-        let prefix = unique_prefix("det");
+        let prefix = unique_prefix(&format!("det{model}"));
         let mut inproc = InProcess::new(&params, n, 7).unwrap();
         let (reference, ref_diag) = trace(&mut inproc, n, steps, dt);
         assert!(

@@ -1,0 +1,183 @@
+//! `mss run` through the iceoryx2 workers: the outputs (CSV and VTK) are bit-identical
+//! to the in-process run for 0, 1 and 2 workers and for hand-started workers, on the
+//! quickstart scene (Oldroyd-B) and on a stochastic model (Hookean dumbbells).
+
+use mss_tests::*;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+/// Files that legitimately differ between runs: wall times, logs, the run's ids.
+fn compared(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy();
+            p.is_file()
+                && (n.ends_with(".csv")
+                    || n.ends_with(".vtu")
+                    || n.ends_with(".pvd")
+                    || n.ends_with(".vtp"))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+fn assert_same_outputs(a: &Path, b: &Path, what: &str) {
+    let (fa, fb) = (compared(a), compared(b));
+    assert!(
+        fa.iter().any(|p| p.extension().unwrap() == "csv"),
+        "no CSV in {}",
+        a.display()
+    );
+    assert!(
+        fa.iter().any(|p| p.extension().unwrap() == "vtu"),
+        "no VTK in {}",
+        a.display()
+    );
+    let names = |v: &[PathBuf]| {
+        v.iter()
+            .map(|p| p.file_name().unwrap().to_owned())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(names(&fa), names(&fb), "{what}: different output files");
+    for (x, y) in fa.iter().zip(&fb) {
+        assert!(
+            std::fs::read(x).unwrap() == std::fs::read(y).unwrap(),
+            "{what}: {} differs",
+            x.display()
+        );
+    }
+}
+
+fn run(prefix: &str, config: &Path, out: &Path, extra: &[&str]) -> String {
+    let mut cmd = mss_cmd(prefix);
+    cmd.arg("run")
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .arg("--no-progress")
+        .args(extra)
+        .current_dir(root());
+    let o = run_watched(&mut cmd, "mss run");
+    let log = std::fs::read_to_string(out.join("run.log")).unwrap_or_default();
+    assert!(
+        o.status.success(),
+        "mss run {extra:?} failed:\n{}\n{log}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    log
+}
+
+/// The quickstart scene shortened to `end` τe (same physics, fewer steps).
+fn short_scene(dir: &Path, model: &str, end: f64) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("configs/quickstart.toml")).unwrap();
+    let mut text = text.replace("end = 30.0", &format!("end = {end}"));
+    if model == "hookean-dumbbell" {
+        let model_at = text.find("[model]").unwrap();
+        text.truncate(model_at);
+        text.push_str("[model]\nname = \"hookean-dumbbell\"\nlambda = 4.0\nchains = 16\n");
+    }
+    let p = dir.join(format!("{model}.toml"));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn identical_for_worker_counts(model: &'static str, end: f64) {
+    watchdog(model, move || {
+        let prefix = unique_prefix(&format!("run{model}"));
+        let dir = TempDir::new("run");
+        let config = short_scene(dir.path(), model, end);
+        let reference = dir.path().join("w0");
+        let log = run(&prefix, &config, &reference, &["--workers", "0"]);
+        assert!(log.contains("micro: in-process"), "{log}");
+        for n in ["1", "2"] {
+            let out = dir.path().join(format!("w{n}"));
+            let log = run(&prefix, &config, &out, &["--workers", n]);
+            assert!(log.contains(&format!("{n} workers")), "{log}");
+            assert_same_outputs(
+                &reference,
+                &out,
+                &format!("{model}: --workers {n} vs --workers 0"),
+            );
+        }
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
+
+#[test]
+fn quickstart_outputs_identical_in_process_one_and_two_workers() {
+    identical_for_worker_counts("oldroyd-b", 3.0);
+}
+
+#[test]
+fn stochastic_model_outputs_identical_in_process_one_and_two_workers() {
+    identical_for_worker_counts("hookean-dumbbell", 1.0);
+}
+
+#[test]
+fn run_with_hand_started_workers_matches_the_in_process_run() {
+    watchdog("external run", || {
+        let prefix = unique_prefix("runexternal");
+        let dir = TempDir::new("runext");
+        let config = short_scene(dir.path(), "oldroyd-b", 1.0);
+        let reference = dir.path().join("ref");
+        run(&prefix, &config, &reference, &["--workers", "0"]);
+        let out = dir.path().join("ext");
+        let mut cmd = mss_cmd(&prefix);
+        cmd.arg("run").arg(&config).arg("--out").arg(&out).args([
+            "--no-progress",
+            "--external-workers",
+            "2",
+        ]);
+        let mut macro_ = cmd
+            .current_dir(root())
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let workers: Vec<_> = (0..2)
+            .map(|_| {
+                Command::new(bin("micro-worker"))
+                    .arg("--run-dir")
+                    .arg(&out)
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        let status = wait_watched(&mut macro_, "mss run --external-workers 2");
+        let mut err = String::new();
+        std::io::Read::read_to_string(macro_.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert!(status.success(), "{err}");
+        for mut w in workers {
+            assert!(wait_watched(&mut w, "micro-worker").success());
+        }
+        assert_same_outputs(&reference, &out, "--external-workers 2 vs in-process");
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
+
+#[test]
+fn a_newtonian_scene_starts_no_workers() {
+    watchdog("newtonian", || {
+        let prefix = unique_prefix("runnewtonian");
+        let dir = TempDir::new("runnewt");
+        let text =
+            std::fs::read_to_string(root().join("configs/poiseuille-newtonian.toml")).unwrap();
+        let config = dir.path().join("n.toml");
+        std::fs::write(&config, text.replace("end = 3.0", "end = 0.2")).unwrap();
+        let log = run(
+            &prefix,
+            &config,
+            &dir.path().join("out"),
+            &["--workers", "2"],
+        );
+        assert!(log.contains("micro: in-process"), "{log}");
+        assert!(!dir.path().join("out/run.json").exists());
+    })
+}
