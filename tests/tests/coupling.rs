@@ -354,3 +354,138 @@ fn services_of_a_live_run_are_listed() {
         drop(pool);
     })
 }
+
+/// How the rogue worker below breaks the protocol.
+#[derive(Debug, Clone, Copy)]
+enum Rogue {
+    WrongStep,
+    WrongEpoch,
+    WrongRange,
+    ShortSlice,
+}
+
+/// A hand-written worker that registers properly and then answers κ with a bad header.
+fn rogue_worker(run_dir: std::path::PathBuf, how: Rogue) {
+    use micro_pool::ipc::{self, Mode, Services};
+    use protocol::*;
+    let info = loop {
+        match RunInfo::read(&run_dir) {
+            Ok(i) => break i,
+            Err(_) => std::thread::sleep(Duration::from_millis(10)),
+        }
+    };
+    let config = ipc::config(&info.prefix).unwrap();
+    let node = ipc::node("rogue", &config).unwrap();
+    let s = Services::new(&node, info.run_id, info.workers as usize, Mode::Open).unwrap();
+    let control = s.control.subscriber_builder().create().unwrap();
+    let msgs = s.worker_msg.publisher_builder().create().unwrap();
+    let wake = s.wake_macro.notifier_builder().create().unwrap();
+    let tag = 42;
+    let mut reg = WorkerMsg::new(info.run_id, WorkerMsgKind::Register, tag);
+    reg.model = ModelKind::OldroydB as u32;
+    reg.capabilities = caps::ALL;
+    reg.node = node.id().value();
+    msgs.send_copy(reg).unwrap();
+    wake.notify().unwrap();
+    let assign = loop {
+        if let Some(m) = control.receive().unwrap()
+            && m.kind == ControlKind::Assign as u32
+        {
+            break *m.payload();
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let kappa = s.kappa.subscriber_builder().create().unwrap();
+    let sigma = s
+        .sigma
+        .publisher_builder()
+        .initial_max_slice_len(assign.count as usize)
+        .create()
+        .unwrap();
+    let mut ready = WorkerMsg::new(info.run_id, WorkerMsgKind::Ready, tag);
+    ready.node = node.id().value();
+    msgs.send_copy(ready).unwrap();
+    wake.notify().unwrap();
+    let k = loop {
+        if let Some(k) = kappa.receive().unwrap() {
+            break *k.user_header();
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let mut h = StepHeader {
+        first: assign.first,
+        count: assign.count,
+        worker: assign.worker,
+        ..k
+    };
+    let mut len = assign.count as usize;
+    match how {
+        Rogue::WrongStep => h.step += 1,
+        Rogue::WrongEpoch => h.epoch += 1,
+        Rogue::WrongRange => h.first += 1,
+        Rogue::ShortSlice => len -= 1,
+    }
+    let mut out = sigma.loan_slice_uninit(len).unwrap();
+    *out.user_header_mut() = h;
+    out.write_from_fn(|_| Tensor3::default()).send().unwrap();
+    wake.notify().unwrap();
+    // Stay until the macro says goodbye.
+    loop {
+        if let Some(m) = control.receive().unwrap()
+            && m.kind == ControlKind::Shutdown as u32
+        {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+#[test]
+fn replies_with_a_wrong_step_epoch_or_range_are_errors_never_used() {
+    watchdog("header checks", || {
+        let params = bench_params("oldroyd-b").unwrap();
+        let prefix = unique_prefix("rogue");
+        for (how, expect) in [
+            (Rogue::WrongStep, "step 1 epoch 0 particles 0..20"),
+            (Rogue::WrongEpoch, "step 0 epoch 1 particles 0..20"),
+            (Rogue::WrongRange, "step 0 epoch 0 particles 1..21"),
+            (Rogue::ShortSlice, "(slice 19)"),
+        ] {
+            let dir = TempDir::new("rogue");
+            let path = dir.path().to_path_buf();
+            let rogue = std::thread::spawn(move || rogue_worker(path, how));
+            let mut o = options(&prefix, dir.path(), 1, "mss");
+            o.workers = WorkerSource::External { count: 1 };
+            let mut pool = IceoryxPool::launch(&params, 20, 1, o).unwrap();
+            let kappa = vec![Mat3::zeros(); 20];
+            let mut sigma = vec![Mat3::from_element(7.0); 20];
+            let e = pool
+                .step(
+                    &StepCtx {
+                        step: 0,
+                        time: 0.0,
+                        dt: 1e-3,
+                        seed: 1,
+                    },
+                    &kappa,
+                    &mut sigma,
+                )
+                .unwrap_err();
+            let msg = e.to_string();
+            assert!(
+                msg.contains("σ(p) from worker 0") && msg.contains(expect),
+                "{how:?}: {msg}"
+            );
+            assert!(
+                msg.contains("expected run") && msg.contains("step 0 epoch 0 particles 0..20"),
+                "{msg}"
+            );
+            assert!(
+                sigma.iter().all(|s| *s == Mat3::from_element(7.0)),
+                "{how:?}: a refused reply was used"
+            );
+            drop(pool);
+            rogue.join().unwrap();
+        }
+    })
+}
