@@ -9,7 +9,7 @@
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use protocol::{
-    Channel, ControlMsg, Diagnostics, Kappa, RunId, StepHeader, Stress, WorkerMsg, service_name,
+    Channel, ControlMsg, Diagnostics, KappaWord, RunId, StepHeader, Stress, WorkerMsg, service_name,
 };
 
 /// The iceoryx2 service flavour of every run: inter-process, one thread per port.
@@ -91,7 +91,7 @@ pub enum Mode {
 /// The services of one run.
 pub struct Services {
     /// κ of all fluid particles, macro → workers.
-    pub kappa: PubSub<[Kappa], StepHeader>,
+    pub kappa: PubSub<[KappaWord], StepHeader>,
     /// σ(p) of a worker's range, worker → macro.
     pub sigma: PubSub<[Stress], StepHeader>,
     /// Diagnostics of a worker's range, worker → macro.
@@ -133,7 +133,7 @@ impl Services {
         // Lock-step data: one sample in flight per connection; never overwrite silently.
         let kappa = finish!(
             node.service_builder(&name(Channel::Kappa)?)
-                .publish_subscribe::<[Kappa]>()
+                .publish_subscribe::<[KappaWord]>()
                 .user_header::<StepHeader>()
                 .max_publishers(1)
                 .max_subscribers(w)
@@ -242,6 +242,77 @@ pub fn from_wire(t: &protocol::Tensor3) -> crate::math::Mat3 {
     crate::math::Mat3::from_fn(|r, c| t.m[r][c])
 }
 
+/// Whether every κ is planar: z row and column exactly +0.0 (bit for bit, so the 2×2
+/// form rebuilds the very same matrix on the worker side).
+pub fn is_planar(kappa: &[crate::math::Mat3]) -> bool {
+    kappa.iter().all(|k| {
+        [k[(0, 2)], k[(1, 2)], k[(2, 0)], k[(2, 1)], k[(2, 2)]]
+            .iter()
+            .all(|x| x.to_bits() == 0)
+    })
+}
+
+/// Write κ row-major, `dim × dim` per particle, into a loaned slice of `κ.len() · dim²`.
+pub fn write_kappa(
+    out: &mut [std::mem::MaybeUninit<KappaWord>],
+    kappa: &[crate::math::Mat3],
+    dim: usize,
+) {
+    use rayon::prelude::*;
+    debug_assert_eq!(out.len(), kappa.len() * dim * dim);
+    out.par_chunks_mut(dim * dim)
+        .with_min_len(512)
+        .zip(kappa.par_iter())
+        .for_each(|(o, k)| {
+            for r in 0..dim {
+                for c in 0..dim {
+                    o[r * dim + c].write(k[(r, c)]);
+                }
+            }
+        });
+}
+
+/// Read κ of particles `first .. first + out.len()` from a κ slice of `dim × dim` blocks.
+pub fn read_kappa(slice: &[KappaWord], dim: usize, first: usize, out: &mut [crate::math::Mat3]) {
+    use rayon::prelude::*;
+    let d2 = dim * dim;
+    let src = &slice[first * d2..(first + out.len()) * d2];
+    out.par_iter_mut()
+        .with_min_len(512)
+        .zip(src.par_chunks(d2))
+        .for_each(|(k, w)| {
+            *k = crate::math::Mat3::from_fn(|r, c| {
+                if r < dim && c < dim {
+                    w[r * dim + c]
+                } else {
+                    0.0
+                }
+            });
+        });
+}
+
+/// Write σ(p) row-major into a loaned slice of the same length.
+pub fn write_stress(out: &mut [std::mem::MaybeUninit<Stress>], sigma: &[crate::math::Mat3]) {
+    use rayon::prelude::*;
+    debug_assert_eq!(out.len(), sigma.len());
+    out.par_iter_mut()
+        .with_min_len(512)
+        .zip(sigma.par_iter())
+        .for_each(|(o, s)| {
+            o.write(to_wire(s));
+        });
+}
+
+/// Read a row-major σ(p) slice into matrices.
+pub fn read_stress(slice: &[Stress], out: &mut [crate::math::Mat3]) {
+    use rayon::prelude::*;
+    debug_assert_eq!(out.len(), slice.len());
+    out.par_iter_mut()
+        .with_min_len(512)
+        .zip(slice.par_iter())
+        .for_each(|(o, w)| *o = from_wire(w));
+}
+
 /// What the node list says about one node.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Liveness {
@@ -290,5 +361,31 @@ mod tests {
         assert_eq!(from_wire(&w), k);
         let m = Mat3::from_fn(|r, c| (r * 3 + c) as f64 + 0.125);
         assert_eq!(from_wire(&to_wire(&m)), m);
+    }
+
+    #[test]
+    fn kappa_slices_are_row_major_in_2d_and_3d() {
+        let mut planar = Mat3::zeros();
+        planar[(0, 1)] = 2.5;
+        planar[(0, 0)] = 0.5;
+        planar[(1, 1)] = -0.5;
+        let full = Mat3::from_fn(|r, c| (r * 3 + c) as f64 + 1.0);
+        assert!(is_planar(&[planar]));
+        assert!(!is_planar(&[planar, full]));
+        let mut minus_zero = planar;
+        minus_zero[(2, 2)] = -0.0;
+        assert!(
+            !is_planar(&[minus_zero]),
+            "−0.0 must travel as 3×3 to stay bit-identical"
+        );
+        for (dim, ks) in [(2, vec![planar; 3]), (3, vec![full, planar, full])] {
+            let mut buf = vec![std::mem::MaybeUninit::uninit(); ks.len() * dim * dim];
+            write_kappa(&mut buf, &ks, dim);
+            let words: Vec<f64> = buf.iter().map(|w| unsafe { w.assume_init() }).collect();
+            assert_eq!(words[1], ks[0][(0, 1)], "∂v_x/∂y is element [0][1]");
+            let mut back = vec![Mat3::zeros(); 2];
+            read_kappa(&words, dim, 1, &mut back);
+            assert_eq!(back, ks[1..].to_vec());
+        }
     }
 }

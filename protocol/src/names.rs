@@ -16,8 +16,8 @@ pub const PREFIX_ENV: &str = "MSS_IPC_PREFIX";
 /// The services of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Channel {
-    /// Publish–subscribe `[Kappa]` with a [`crate::StepHeader`]: macro → all workers,
-    /// one slice holding every fluid particle.
+    /// Publish–subscribe `[KappaWord]` with a [`crate::StepHeader`]: macro → all
+    /// workers, one slice holding every fluid particle (2×2 or 3×3 each, row-major).
     Kappa,
     /// Publish–subscribe `[Stress]` with a [`crate::StepHeader`]: each worker → macro,
     /// the σ(p) of the worker's range.

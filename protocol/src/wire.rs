@@ -21,9 +21,12 @@ pub struct Tensor3 {
     pub m: [[f64; 3]; 3],
 }
 
-/// κ of one fluid particle (the κ slice holds all fluid particles in index order).
-pub type Kappa = Tensor3;
-/// σ(p) of one fluid particle, σe units, relative to equilibrium.
+/// One number of the κ slice. κ travels as a flat slice holding, for every fluid
+/// particle in index order, its `dim × dim` gradient row-major (`dim` in the header:
+/// 2 for a planar flow, whose z row and column are zero, else 3). So for particle i,
+/// `slice[i·dim² + r·dim + c]` = κ_rc = ∂v_r/∂x_c, and `[i·dim² + 1]` = ∂v_x/∂y.
+pub type KappaWord = f64;
+/// σ(p) of one fluid particle, σe units, relative to equilibrium, 3×3 row-major.
 pub type Stress = Tensor3;
 
 /// The header of every κ, σ(p) and diagnostics sample.
@@ -51,6 +54,10 @@ pub struct StepHeader {
     pub epoch: u32,
     /// Index of the worker that sent it (`u32::MAX` on κ, which the macro sends).
     pub worker: u32,
+    /// κ: rows (= columns) per particle, 2 or 3; σ(p) and diagnostics: 3.
+    pub dim: u32,
+    /// Zero.
+    pub reserved: u32,
 }
 
 impl StepHeader {
@@ -309,7 +316,7 @@ mod tests {
     #[test]
     fn layouts_are_stable() {
         assert_eq!(std::mem::size_of::<Tensor3>(), 72);
-        assert_eq!(std::mem::size_of::<StepHeader>(), 72);
+        assert_eq!(std::mem::size_of::<StepHeader>(), 80);
         assert_eq!(
             std::mem::align_of::<ControlMsg>(),
             std::mem::align_of::<u128>()

@@ -33,10 +33,14 @@ fn trace(
     let mut out = Vec::new();
     for step in 0..steps {
         let t = step as Real * dt;
-        kappa
-            .iter_mut()
-            .enumerate()
-            .for_each(|(i, k)| *k = synthetic_kappa(i, n, t));
+        kappa.iter_mut().enumerate().for_each(|(i, k)| {
+            *k = synthetic_kappa(i, n, t);
+            // The second half of the trace leaves the plane: κ then travels 3×3.
+            if step >= steps / 2 {
+                k[(0, 2)] = 0.3;
+                k[(2, 2)] = -0.1;
+            }
+        });
         c.step(
             &StepCtx {
                 step,
@@ -416,6 +420,7 @@ fn rogue_worker(run_dir: std::path::PathBuf, how: Rogue) {
         first: assign.first,
         count: assign.count,
         worker: assign.worker,
+        dim: 3,
         ..k
     };
     let mut len = assign.count as usize;

@@ -18,7 +18,7 @@ use micro_pool::ipc::{self, EVENT_DEAD, Ipc, Liveness, Mode, Services, iox};
 use micro_pool::math::{Mat3, Real};
 use micro_pool::{Diagnostics, ModelKind, ModelParams, RelaxationTimes, StepCtx};
 use protocol::{
-    ControlKind, ControlMsg, Kappa, PROTOCOL_VERSION, RejectReason, Role, RunId, RunInfo,
+    ControlKind, ControlMsg, KappaWord, PROTOCOL_VERSION, RejectReason, Role, RunId, RunInfo,
     StepHeader, Stress, WorkerMsg, WorkerMsgKind,
 };
 use std::path::{Path, PathBuf};
@@ -164,7 +164,7 @@ impl Slot {
 /// The micro model of all fluid particles, carried by worker processes over iceoryx2.
 pub struct IceoryxPool {
     // Ports first, then services, then the node: fields drop in declaration order.
-    kappa_pub: Publisher<Ipc, [Kappa], StepHeader>,
+    kappa_pub: Publisher<Ipc, [KappaWord], StepHeader>,
     control_pub: Publisher<Ipc, ControlMsg, ()>,
     sigma_sub: Subscriber<Ipc, [Stress], StepHeader>,
     diag_sub: Subscriber<Ipc, [Diagnostics], StepHeader>,
@@ -283,7 +283,8 @@ impl IceoryxPool {
         let kappa_pub = services
             .kappa
             .publisher_builder()
-            .initial_max_slice_len(particles)
+            // Room for 3×3 per particle; a planar flow sends 2×2.
+            .initial_max_slice_len(particles * 9)
             .allocation_strategy(AllocationStrategy::Static)
             .max_loaned_samples(1)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
@@ -677,6 +678,7 @@ impl IceoryxPool {
             && h.epoch == self.epoch
             && expected == Some((h.first, h.count))
             && len as u64 == h.count
+            && h.dim == 3
             && !self.received[i];
         if ok {
             return Ok(i);
@@ -879,7 +881,11 @@ impl Coupling for IceoryxPool {
             )));
         }
         let t0 = Instant::now();
-        let mut sample = self.kappa_pub.loan_slice_uninit(n).map_err(iox("loan κ"))?;
+        let dim = if ipc::is_planar(kappa) { 2 } else { 3 };
+        let mut sample = self
+            .kappa_pub
+            .loan_slice_uninit(n * dim * dim)
+            .map_err(iox("loan κ"))?;
         *sample.user_header_mut() = StepHeader {
             run_id: self.run.0,
             step: ctx.step,
@@ -891,8 +897,12 @@ impl Coupling for IceoryxPool {
             compute_ns: 0,
             epoch: self.epoch,
             worker: StepHeader::FROM_MACRO,
+            dim: dim as u32,
+            reserved: 0,
         };
-        let sample = sample.write_from_fn(|i| ipc::to_wire(&kappa[i]));
+        ipc::write_kappa(sample.payload_mut(), kappa, dim);
+        // SAFETY: write_kappa initialised every element of the loaned slice.
+        let sample = unsafe { sample.assume_init() };
         let delivered = sample.send().map_err(iox("send κ"))?;
         if delivered < self.slots.len() {
             return Err(self.fail(format!(
@@ -914,9 +924,7 @@ impl Coupling for IceoryxPool {
                     Err(msg) => return Err(pool.fail(msg)),
                 };
                 let first = h.first as usize;
-                for (out, w) in sigma[first..first + payload.len()].iter_mut().zip(payload) {
-                    *out = ipc::from_wire(w);
-                }
+                ipc::read_stress(payload, &mut sigma[first..first + payload.len()]);
                 pool.received[i] = true;
                 max_compute = max_compute.max(h.compute_ns);
             }

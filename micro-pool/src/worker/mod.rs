@@ -19,8 +19,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use protocol::{
-    ControlKind, ControlMsg, Diagnostics, Kappa, RejectReason, Role, RunId, RunInfo, StepHeader,
-    Stress, WorkerMsg, WorkerMsgKind, caps,
+    ControlKind, ControlMsg, Diagnostics, KappaWord, RejectReason, Role, RunId, RunInfo,
+    StepHeader, Stress, WorkerMsg, WorkerMsgKind, caps,
 };
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -111,7 +111,7 @@ struct Assigned {
     particles: usize,
     seed: u64,
     model: Box<dyn MicroModel>,
-    kappa_sub: Subscriber<Ipc, [Kappa], StepHeader>,
+    kappa_sub: Subscriber<Ipc, [KappaWord], StepHeader>,
     sigma_pub: Publisher<Ipc, [Stress], StepHeader>,
     diag_pub: Publisher<Ipc, [Diagnostics], StepHeader>,
     kappa: Vec<Mat3>,
@@ -506,20 +506,23 @@ impl Worker {
             } else {
                 h.step >= a.next_step
             };
+            let dim = h.dim as usize;
             if h.run_id != run
                 || h.epoch != epoch
                 || !step_ok
                 || h.first != 0
+                || !(dim == 2 || dim == 3)
                 || h.count as usize != a.particles
-                || payload.len() != a.particles
+                || payload.len() != a.particles * dim * dim
             {
                 return Err(WorkerError::Protocol(format!(
-                    "κ sample of run {:016x} step {} epoch {} particles {}+{} (slice {}); expected run {:016x} step {} epoch {} particles 0+{}",
+                    "κ sample of run {:016x} step {} epoch {} particles {}+{} dim {} (slice {}); expected run {:016x} step {} epoch {} particles 0+{}",
                     h.run_id,
                     h.step,
                     h.epoch,
                     h.first,
                     h.count,
+                    h.dim,
                     payload.len(),
                     run,
                     a.next_step,
@@ -527,9 +530,7 @@ impl Worker {
                     a.particles
                 )));
             }
-            for (k, w) in a.kappa.iter_mut().zip(&payload[a.first..a.first + a.count]) {
-                *k = ipc::from_wire(w);
-            }
+            ipc::read_kappa(payload, dim, a.first, &mut a.kappa);
             drop(sample);
             let t0 = Instant::now();
             let ctx = StepCtx {
@@ -551,10 +552,12 @@ impl Worker {
                 compute_ns,
                 worker: a.index,
                 seed: a.seed,
+                dim: 3,
                 ..h
             };
-            let sigma = &a.sigma;
-            let out = out.write_from_fn(|i| ipc::to_wire(&sigma[i]));
+            ipc::write_stress(out.payload_mut(), &a.sigma);
+            // SAFETY: write_stress initialised every element of the loaned slice.
+            let out = unsafe { out.assume_init() };
             out.send().map_err(iox("send σ"))?;
             self.wake_macro.notify().map_err(iox("notify macro"))?;
             a.started = true;
@@ -592,6 +595,8 @@ impl Worker {
             compute_ns: t0.elapsed().as_nanos() as u64,
             epoch,
             worker: a.index,
+            dim: 3,
+            reserved: 0,
         };
         let diag = &a.diag;
         out.write_from_fn(|i| diag[i])
