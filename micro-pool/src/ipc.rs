@@ -252,65 +252,54 @@ pub fn is_planar(kappa: &[crate::math::Mat3]) -> bool {
     })
 }
 
+// The copies below are plain loops on purpose: they move a few hundred kB, and waking
+// rayon's pool for them makes its idle threads spin on the cores the workers need.
+
 /// Write κ row-major, `dim × dim` per particle, into a loaned slice of `κ.len() · dim²`.
 pub fn write_kappa(
     out: &mut [std::mem::MaybeUninit<KappaWord>],
     kappa: &[crate::math::Mat3],
     dim: usize,
 ) {
-    use rayon::prelude::*;
     debug_assert_eq!(out.len(), kappa.len() * dim * dim);
-    out.par_chunks_mut(dim * dim)
-        .with_min_len(512)
-        .zip(kappa.par_iter())
-        .for_each(|(o, k)| {
-            for r in 0..dim {
-                for c in 0..dim {
-                    o[r * dim + c].write(k[(r, c)]);
-                }
+    for (o, k) in out.chunks_exact_mut(dim * dim).zip(kappa) {
+        for r in 0..dim {
+            for c in 0..dim {
+                o[r * dim + c].write(k[(r, c)]);
             }
-        });
+        }
+    }
 }
 
 /// Read κ of particles `first .. first + out.len()` from a κ slice of `dim × dim` blocks.
 pub fn read_kappa(slice: &[KappaWord], dim: usize, first: usize, out: &mut [crate::math::Mat3]) {
-    use rayon::prelude::*;
     let d2 = dim * dim;
     let src = &slice[first * d2..(first + out.len()) * d2];
-    out.par_iter_mut()
-        .with_min_len(512)
-        .zip(src.par_chunks(d2))
-        .for_each(|(k, w)| {
-            *k = crate::math::Mat3::from_fn(|r, c| {
-                if r < dim && c < dim {
-                    w[r * dim + c]
-                } else {
-                    0.0
-                }
-            });
+    for (k, w) in out.iter_mut().zip(src.chunks_exact(d2)) {
+        *k = crate::math::Mat3::from_fn(|r, c| {
+            if r < dim && c < dim {
+                w[r * dim + c]
+            } else {
+                0.0
+            }
         });
+    }
 }
 
 /// Write σ(p) row-major into a loaned slice of the same length.
 pub fn write_stress(out: &mut [std::mem::MaybeUninit<Stress>], sigma: &[crate::math::Mat3]) {
-    use rayon::prelude::*;
     debug_assert_eq!(out.len(), sigma.len());
-    out.par_iter_mut()
-        .with_min_len(512)
-        .zip(sigma.par_iter())
-        .for_each(|(o, s)| {
-            o.write(to_wire(s));
-        });
+    for (o, s) in out.iter_mut().zip(sigma) {
+        o.write(to_wire(s));
+    }
 }
 
 /// Read a row-major σ(p) slice into matrices.
 pub fn read_stress(slice: &[Stress], out: &mut [crate::math::Mat3]) {
-    use rayon::prelude::*;
     debug_assert_eq!(out.len(), slice.len());
-    out.par_iter_mut()
-        .with_min_len(512)
-        .zip(slice.par_iter())
-        .for_each(|(o, w)| *o = from_wire(w));
+    for (o, w) in out.iter_mut().zip(slice) {
+        *o = from_wire(w);
+    }
 }
 
 /// What the node list says about one node.

@@ -494,3 +494,64 @@ fn replies_with_a_wrong_step_epoch_or_range_are_errors_never_used() {
         }
     })
 }
+
+#[test]
+fn checkpoint_and_model_swap_through_workers_match_the_same_in_process() {
+    watchdog("checkpoint and swap", || {
+        let (n, dt, seed) = (101, 2e-3, 5);
+        let before = ModelParams::OldroydB(UcmParams {
+            lambda: 1.0,
+            g: 1.0,
+        });
+        let after = ModelParams::Ucm(UcmParams {
+            lambda: 0.5,
+            g: 2.0,
+        });
+        let prefix = unique_prefix("swap");
+        let dir = TempDir::new("swap");
+        let mut pool =
+            IceoryxPool::launch(&before, n, seed, options(&prefix, dir.path(), 2, "mss")).unwrap();
+        let mut reference = micro_pool::build_model(&before, 0, n, seed).unwrap();
+        let mut kappa = vec![Mat3::zeros(); n];
+        let (mut s_pool, mut s_ref) = (vec![Mat3::zeros(); n], vec![Mat3::zeros(); n]);
+        for step in 0..20u64 {
+            if step == 10 {
+                pool.checkpoint(step).unwrap();
+                for w in pool.workers() {
+                    let path = protocol::checkpoint_path(dir.path(), step, w.first as u64);
+                    let bytes = std::fs::read(&path).unwrap();
+                    let (state, _): (micro_pool::ModelState, usize) =
+                        bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
+                            .unwrap();
+                    assert_eq!((state.first, state.count), (w.first, w.count));
+                }
+                pool.swap(&after, step).unwrap();
+                assert_eq!(
+                    (pool.epoch(), pool.model()),
+                    (1, micro_pool::ModelKind::Ucm)
+                );
+                let state = reference.export_state();
+                reference = micro_pool::build_model(&after, 0, n, seed).unwrap();
+                reference.import_state(&state).unwrap();
+            }
+            let t = step as Real * dt;
+            kappa
+                .iter_mut()
+                .enumerate()
+                .for_each(|(i, k)| *k = synthetic_kappa(i, n, t));
+            let ctx = StepCtx {
+                step,
+                time: t,
+                dt,
+                seed,
+            };
+            pool.step(&ctx, &kappa, &mut s_pool).unwrap();
+            reference.advance(&ctx, &kappa, &mut s_ref).unwrap();
+            assert!(
+                bits(&[s_pool.clone()]) == bits(&[s_ref.clone()]),
+                "step {step} differs"
+            );
+        }
+        pool.shutdown().unwrap();
+    })
+}
