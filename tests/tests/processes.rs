@@ -191,3 +191,53 @@ fn workers_exit_by_themselves_when_the_macro_is_killed_and_leave_no_shared_memor
         }
     })
 }
+
+#[test]
+fn a_killed_hand_started_worker_stops_the_run_naming_worker_and_step() {
+    watchdog("kill an external worker", || {
+        let prefix = unique_prefix("killext");
+        let dir = TempDir::new("killext");
+        let mut cmd = mss_cmd(&prefix);
+        bench_args_steps(&mut cmd, "oldroyd-b", "1", dir.path(), 100_000_000);
+        cmd.args(["--external-workers", "2", "--channel-steps", "0"]);
+        let mut macro_ = cmd
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut workers: Vec<_> = (0..2)
+            .map(|_| {
+                Command::new(bin("micro-worker"))
+                    .arg("--run-dir")
+                    .arg(dir.path())
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap()
+            })
+            .collect();
+        let line = read_until(&mut macro_, "mss bench", |l| {
+            l.starts_with("# iceoryx2 pool")
+        });
+        let pids = pids_in(&line);
+        assert_eq!(pids.len(), 2, "{line}");
+        let victim = workers
+            .iter()
+            .position(|w| w.id() == pids[1])
+            .expect("worker 1 is ours");
+        workers[victim].kill().unwrap(); // SIGKILL
+        workers[victim].wait().unwrap();
+        let status = wait_watched(&mut macro_, "macro after a worker was killed");
+        let mut err = String::new();
+        std::io::Read::read_to_string(macro_.stderr.as_mut().unwrap(), &mut err).unwrap();
+        assert!(!status.success());
+        assert!(err.contains(&format!("worker 1 (pid {}", pids[1])), "{err}");
+        assert!(err.contains("died at step "), "{err}");
+        // The surviving worker was told to shut down.
+        let other = &mut workers[1 - victim];
+        assert!(wait_watched(other, "surviving external worker").success());
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
