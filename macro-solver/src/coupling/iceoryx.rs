@@ -575,12 +575,25 @@ impl IceoryxPool {
                 }
                 let state = ipc::liveness(&self.config, s.node);
                 if state != Liveness::Alive {
+                    let info = s.info(i);
+                    if let Some(mut child) = self.slots[i].child.take() {
+                        // The node outlives the process by a moment at most: reap it and
+                        // report how it ended, as the waitpid path above does.
+                        let status = child.wait().map_err(|e| err(format!("waitpid: {e}")))?;
+                        let log = self.slots[i]
+                            .log
+                            .as_deref()
+                            .map(log_tail)
+                            .unwrap_or_default();
+                        return Err(
+                            self.fail(format!("{info} {} {at}; {log}", describe_status(status)))
+                        );
+                    }
                     let what = if state == Liveness::Dead {
                         "died"
                     } else {
                         "left the run"
                     };
-                    let info = s.info(i);
                     return Err(self.fail(format!(
                         "{info} {what} {at} (its iceoryx2 node is {state:?})"
                     )));
