@@ -8,6 +8,7 @@ pub mod bench;
 pub mod config;
 pub mod coupling;
 pub mod geometry;
+pub mod nprofile;
 pub mod output;
 pub mod report;
 pub mod run;

@@ -47,6 +47,16 @@ enum Command {
         #[arg(long, default_value = "runs/converge")]
         out: PathBuf,
     },
+    /// Solve the model equation for n(s) (SPEC §5): Table 3 sets numerically, the closed
+    /// form against the numerical solution of the averaged equation.
+    Nprofile {
+        /// Output directory.
+        #[arg(long, default_value = "runs/nprofile")]
+        out: PathBuf,
+        /// Finite-volume cells on [0, L/2].
+        #[arg(long, default_value_t = 2000)]
+        cells: usize,
+    },
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(macro_solver::bench::BenchCommand),
@@ -89,6 +99,16 @@ fn main_inner() -> anyhow::Result<()> {
             let cfg = load(Some(&config))?;
             let s = macro_solver::study::converge(&cfg, &resolutions, &out)?;
             println!("{}", macro_solver::study::table(&cfg, &resolutions, &s));
+        }
+        Command::Nprofile { out, cells } => {
+            let checks = macro_solver::nprofile::write(&out, cells)?;
+            println!("n(s/L) written to {}/nprofile.csv", out.display());
+            println!(
+                "closed form (eqs 51–58) against the numerical solution of the same averaged equation:"
+            );
+            for (name, diff, norm) in checks {
+                println!("  {name}: max relative difference {diff:.2e}; ∫n ds / Z = {norm:.5}");
+            }
         }
         Command::Bench(b) => macro_solver::bench::run(b)?,
     }
