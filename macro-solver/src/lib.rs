@@ -2,12 +2,14 @@
 //! (SPEC §2), coupled to micro models through [`coupling::Coupling`].
 #![warn(missing_docs)]
 
+pub mod analysis;
 pub mod analytic;
 pub mod bench;
 pub mod bench_coupling;
 pub mod config;
 pub mod coupling;
 pub mod geometry;
+pub mod nprofile;
 pub mod output;
 pub mod report;
 pub mod run;
