@@ -31,7 +31,8 @@ enum Command {
         #[arg(long)]
         no_progress: bool,
         /// Micro workers to spawn (0: the model runs in this process; default: one per
-        /// core; a Newtonian scene starts none).
+        /// core for chain ensembles, in-process for conformation models, none for a
+        /// Newtonian scene).
         #[arg(long, value_name = "N")]
         workers: Option<usize>,
         /// Wait for K hand-started workers (`micro-worker --run-dir RUN_DIR`) instead.
@@ -95,7 +96,11 @@ fn main_inner() -> anyhow::Result<()> {
         } => {
             let cfg = load(config.as_ref())?;
             let mut opts = RunOptions::for_config(&cfg);
-            opts.backend = macro_solver::run::Backend::from_flags(workers, external_workers);
+            opts.backend = macro_solver::run::Backend::from_flags(
+                workers,
+                external_workers,
+                cfg.raw.model.kind(),
+            );
             if let Some(o) = out {
                 opts.out = o;
             }

@@ -35,14 +35,21 @@ pub enum Backend {
 }
 
 impl Backend {
-    /// The backend for the `--workers` / `--external-workers` flags: neither given means
-    /// as many workers as suit the machine's cores.
-    pub fn from_flags(workers: Option<usize>, external: Option<usize>) -> Self {
+    /// The backend for the `--workers` / `--external-workers` flags. Neither given: what
+    /// suits the machine and the model. Chain ensembles (slip-link, dumbbells) cost
+    /// 10²–10³ times an SPH step and get one worker per core; a conformation-tensor model
+    /// costs less than the iceoryx2 round trip and the cores it would take from the SPH
+    /// (quickstart: 2.76 s in-process against 3.57 s with 2 workers), so it runs
+    /// in-process; a Newtonian scene never starts workers.
+    pub fn from_flags(workers: Option<usize>, external: Option<usize>, model: ModelKind) -> Self {
         match (workers, external) {
             (_, Some(k)) => Backend::ExternalWorkers(k),
             (Some(0), None) => Backend::InProcess,
             (Some(n), None) => Backend::Workers(n),
-            (None, None) => Backend::Workers(crate::coupling::iceoryx::default_worker_count()),
+            (None, None) if model.is_stochastic() => {
+                Backend::Workers(crate::coupling::iceoryx::default_worker_count())
+            }
+            (None, None) => Backend::InProcess,
         }
     }
 }
