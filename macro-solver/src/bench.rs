@@ -22,10 +22,13 @@ pub enum BenchCommand {
     },
     /// Slip-link micro model: ns per chain-step (1 thread and all) and bytes per chain.
     Micro(crate::cli_bench_micro::MicroArgs),
+    /// Per-step cost of the iceoryx2 coupling (1 and 2 workers) next to the micro
+    /// compute time, for 3304 fluid particles.
+    Coupling(crate::bench_coupling::Args),
 }
 
 /// A 3304-particle straight channel scene (59 × 56 spacings ≈ the paper's 3304).
-fn channel_scene(model: &str) -> Config {
+pub(crate) fn channel_scene(model: &str) -> Config {
     let model_block = match model {
         "newtonian" => "name = \"newtonian\"".to_string(),
         _ => "name = \"oldroyd-b\"\nlambda = 1.0".to_string(),
@@ -106,6 +109,7 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
                 }
             }
         }
+        BenchCommand::Coupling(args) => crate::bench_coupling::run(&args)?,
     }
     Ok(())
 }

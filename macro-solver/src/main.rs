@@ -30,6 +30,14 @@ enum Command {
         /// Plain log lines instead of a progress bar.
         #[arg(long)]
         no_progress: bool,
+        /// Micro workers to spawn (0: the model runs in this process; default: one per
+        /// core for chain ensembles, in-process for conformation models, none for a
+        /// Newtonian scene).
+        #[arg(long, value_name = "N")]
+        workers: Option<usize>,
+        /// Wait for K hand-started workers (`micro-worker --run-dir RUN_DIR`) instead.
+        #[arg(long, value_name = "K", conflicts_with = "workers")]
+        external_workers: Option<usize>,
     },
     /// Validate a config; print the resolved parameters and the time-step limits.
     Check {
@@ -47,11 +55,28 @@ enum Command {
         #[arg(long, default_value = "runs/converge")]
         out: PathBuf,
     },
+    /// Solve the model equation for n(s) (SPEC §5): Table 3 sets numerically, the closed
+    /// form against the numerical solution of the averaged equation.
+    Nprofile {
+        /// Output directory.
+        #[arg(long, default_value = "runs/nprofile")]
+        out: PathBuf,
+        /// Finite-volume cells on [0, L/2].
+        #[arg(long, default_value_t = 2000)]
+        cells: usize,
+    },
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(macro_solver::bench::BenchCommand),
     /// Bulk rheology of the slip-link melt (equilibrium, shear, LVE).
     Rheo(macro_solver::cli_rheo::RheoArgs),
+    /// Serve a particle range of a run's micro model (what `mss run` spawns).
+    Worker(micro_pool::worker::WorkerArgs),
+    /// List the iceoryx2 nodes and services of a run.
+    Services {
+        /// The run directory (holds run.json).
+        run_dir: PathBuf,
+    },
 }
 
 fn load(config: Option<&PathBuf>) -> anyhow::Result<Config> {
@@ -68,9 +93,16 @@ fn main_inner() -> anyhow::Result<()> {
             config,
             out,
             no_progress,
+            workers,
+            external_workers,
         } => {
             let cfg = load(config.as_ref())?;
             let mut opts = RunOptions::for_config(&cfg);
+            opts.backend = macro_solver::run::Backend::from_flags(
+                workers,
+                external_workers,
+                cfg.raw.model.kind(),
+            );
             if let Some(o) = out {
                 opts.out = o;
             }
@@ -92,8 +124,23 @@ fn main_inner() -> anyhow::Result<()> {
             let s = macro_solver::study::converge(&cfg, &resolutions, &out)?;
             println!("{}", macro_solver::study::table(&cfg, &resolutions, &s));
         }
+        Command::Nprofile { out, cells } => {
+            let checks = macro_solver::nprofile::write(&out, cells)?;
+            println!("n(s/L) written to {}/nprofile.csv", out.display());
+            println!(
+                "closed form (eqs 51–58) against the numerical solution of the same averaged equation:"
+            );
+            for (name, diff, norm) in checks {
+                println!("  {name}: max relative difference {diff:.2e}; ∫n ds / Z = {norm:.5}");
+            }
+        }
         Command::Bench(b) => macro_solver::bench::run(b)?,
         Command::Rheo(r) => macro_solver::cli_rheo::run(r)?,
+        Command::Worker(args) => {
+            let r = micro_pool::worker::run(&args);
+            std::process::exit(micro_pool::worker::exit_code(&r));
+        }
+        Command::Services { run_dir } => print!("{}", macro_solver::services::report(&run_dir)?),
     }
     Ok(())
 }

@@ -26,6 +26,32 @@ use std::time::Instant;
 pub enum Backend {
     /// In this process.
     InProcess,
+    /// In `N` spawned `mss worker` processes over iceoryx2 (`--workers N`; 0 means
+    /// in-process).
+    Workers(usize),
+    /// In `K` hand-started `micro-worker --run-dir RUN_DIR` processes
+    /// (`--external-workers K`).
+    ExternalWorkers(usize),
+}
+
+impl Backend {
+    /// The backend for the `--workers` / `--external-workers` flags. Neither given: what
+    /// suits the machine and the model. Chain ensembles (slip-link, dumbbells) cost
+    /// 10²–10³ times an SPH step and get one worker per core; a conformation-tensor model
+    /// costs less than the iceoryx2 round trip and the cores it would take from the SPH
+    /// (quickstart: 2.76 s in-process against 3.57 s with 2 workers), so it runs
+    /// in-process; a Newtonian scene never starts workers.
+    pub fn from_flags(workers: Option<usize>, external: Option<usize>, model: ModelKind) -> Self {
+        match (workers, external) {
+            (_, Some(k)) => Backend::ExternalWorkers(k),
+            (Some(0), None) => Backend::InProcess,
+            (Some(n), None) => Backend::Workers(n),
+            (None, None) if model.is_stochastic() => {
+                Backend::Workers(crate::coupling::iceoryx::default_worker_count())
+            }
+            (None, None) => Backend::InProcess,
+        }
+    }
 }
 
 /// Options of a run beyond the config.
@@ -92,18 +118,42 @@ pub fn analytic(cfg: &Config) -> Option<Startup> {
     }
 }
 
-/// Build the coupling backend for a config.
+/// Build the coupling backend for a config; worker pools keep their run files
+/// (run.json, model files, worker logs) in `out`. A Newtonian scene starts no workers.
 pub fn coupling(
     cfg: &Config,
     fluid: usize,
     backend: &Backend,
+    out: &Path,
 ) -> anyhow::Result<Box<dyn Coupling>> {
-    match backend {
-        Backend::InProcess => Ok(Box::new(InProcess::new(
+    use crate::coupling::{IceoryxPool, PoolOptions, WorkerSource};
+    let newtonian = matches!(cfg.raw.model, ModelParams::Newtonian(_));
+    let workers = match backend {
+        _ if newtonian => None,
+        Backend::InProcess | Backend::Workers(0) => None,
+        Backend::Workers(n) => Some(WorkerSource::Spawn {
+            count: *n,
+            exe: None,
+            threads: None,
+        }),
+        Backend::ExternalWorkers(k) => Some(WorkerSource::External { count: *k }),
+    };
+    match workers {
+        None => Ok(Box::new(InProcess::new(
             &cfg.raw.model,
             fluid,
             cfg.raw.seed,
         )?)),
+        Some(source) => {
+            let mut opts = PoolOptions::spawn(1, out);
+            opts.workers = source;
+            Ok(Box::new(IceoryxPool::launch(
+                &cfg.raw.model,
+                fluid,
+                cfg.raw.seed,
+                opts,
+            )?))
+        }
     }
 }
 
@@ -294,7 +344,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         cfg.dt,
         cfg.steps()
     ));
-    let mut coupling = coupling(cfg, nf, &opts.backend)?;
+    let mut coupling = coupling(cfg, nf, &opts.backend, out)?;
     log.line(&format!("micro: {}", coupling.describe()));
     let eta0_p = coupling.eta0();
     let tau_d = coupling.relaxation_times().tau_d;

@@ -7,11 +7,13 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod ipc;
 pub mod math;
 pub mod model;
 pub mod models;
 pub mod rheo;
 pub mod rng;
+pub mod worker;
 
 pub use model::{MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx};
 pub use models::{ModelParams, build_model};
