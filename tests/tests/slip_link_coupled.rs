@@ -1,0 +1,79 @@
+//! The slip-link model through iceoryx2 workers: σ(p) and diagnostics bit-identical to
+//! the in-process model, with the cheap equilibration's templates straddling the worker
+//! ranges (issue 4, item 7).
+
+use macro_solver::coupling::{Coupling, IceoryxPool, InProcess, PoolOptions, WorkerSource};
+use micro_pool::math::{Mat3, Real};
+use micro_pool::models::slip_link::{SlipLinkParams, equilibration::Equilibration};
+use micro_pool::{Diagnostics, ModelParams, StepCtx};
+use mss_tests::*;
+
+fn trace(c: &mut dyn Coupling, n: usize, steps: u64) -> (Vec<u64>, Vec<Diagnostics>) {
+    let dt = 0.01;
+    let mut sigma = vec![Mat3::zeros(); n];
+    let mut bits = Vec::new();
+    for step in 0..steps {
+        // Shear that varies between particles, then a pause (the κ = 0 path).
+        let kappa: Vec<Mat3> = (0..n)
+            .map(|i| {
+                let mut k = Mat3::zeros();
+                if step < steps / 2 {
+                    k[(0, 1)] = 0.05 * (1.0 + i as Real / n as Real);
+                }
+                k
+            })
+            .collect();
+        let ctx = StepCtx {
+            step,
+            time: step as Real * dt,
+            dt,
+            seed: 5,
+        };
+        c.step(&ctx, &kappa, &mut sigma).expect("step");
+        bits.extend(
+            sigma
+                .iter()
+                .flat_map(|m| m.iter().map(|x| x.to_bits()).collect::<Vec<_>>()),
+        );
+    }
+    let mut d = vec![Diagnostics::default(); n];
+    c.diagnostics(&mut d).expect("diagnostics");
+    (bits, d)
+}
+
+#[test]
+fn slip_link_in_process_and_two_workers_bit_identical() {
+    watchdog("slip-link workers", || {
+        let n = 10;
+        let mut p = SlipLinkParams::new(7.0, 40);
+        // 7 particles per template: templates straddle the 0..5 / 5..10 split.
+        p.equilibration = Some(Equilibration {
+            time: 20.0,
+            separation: 2.0,
+            per_template: 7,
+            dt: 0.05,
+        });
+        let params = ModelParams::SlipLink(p);
+        let mut inproc = InProcess::new(&params, n, 3).unwrap();
+        let (reference, ref_diag) = trace(&mut inproc, n, 200);
+        let dir = TempDir::new("slw");
+        let mut o = PoolOptions::spawn(2, dir.path());
+        o.workers = WorkerSource::Spawn {
+            count: 2,
+            exe: Some(bin("mss")),
+            threads: Some(1),
+        };
+        o.prefix = Some(unique_prefix("slw"));
+        let mut pool = IceoryxPool::launch(&params, n, 3, o).unwrap();
+        let (got, diag) = trace(&mut pool, n, 200);
+        pool.shutdown().unwrap();
+        assert!(
+            got == reference,
+            "slip-link σ with 2 workers differs from in-process"
+        );
+        assert!(
+            diag == ref_diag,
+            "slip-link diagnostics with 2 workers differ"
+        );
+    })
+}
