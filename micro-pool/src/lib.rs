@@ -7,14 +7,16 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod handover;
 pub mod ipc;
 pub mod math;
 pub mod model;
 pub mod models;
 pub mod rheo;
 pub mod rng;
+pub mod state_file;
 pub mod worker;
 
 pub use model::{MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx};
-pub use models::{ModelParams, build_model};
+pub use models::{ModelParams, build_model, restore_model};
 pub use protocol::{Diagnostics, ModelKind};

@@ -28,6 +28,20 @@ pub fn sym_from_array(a: &[Real; 6]) -> Mat3 {
     Mat3::new(a[0], a[3], a[4], a[3], a[1], a[5], a[4], a[5], a[2])
 }
 
+/// A symmetric matrix's function of its eigenvalues, V f(Λ) Vᵀ; `None` when an
+/// eigenvalue is not finite and positive (the matrix is not positive definite).
+pub fn spd_power(m: &Mat3, p: Real) -> Option<Mat3> {
+    let e = (0.5 * (m + m.transpose())).symmetric_eigen();
+    if e.eigenvalues.iter().any(|l| !(l.is_finite() && *l > 0.0)) {
+        return None;
+    }
+    Some(
+        e.eigenvectors
+            * Mat3::from_diagonal(&e.eigenvalues.map(|l| l.powf(p)))
+            * e.eigenvectors.transpose(),
+    )
+}
+
 /// exp(κ Δt) for a velocity gradient held constant over the step.
 ///
 /// A material line element then maps exactly as r ← exp(κΔt) r, which keeps conformation

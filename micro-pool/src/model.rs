@@ -42,11 +42,19 @@ pub struct ModelState {
 /// State payloads.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum StatePayload {
-    /// No micro state (Newtonian).
+    /// No micro state (Newtonian), or equilibrium: a model importing it starts from its
+    /// initial state.
     None,
-    /// A conformation tensor per particle (xx, yy, zz, xy, xz, yz), plus its stretch
-    /// where the model has one: the model-neutral summary every model can start from.
+    /// The native state of a conformation-tensor model: its tensors A (xx, yy, zz, xy,
+    /// xz, yz), particle-major, one per mode. A slip-link model imports one tensor per
+    /// particle by deforming its chains affinely by A^{1/2}.
     Conformation(Vec<[Real; 6]>),
+    /// The model-neutral summary every model can start from (a swap to another model):
+    /// per particle the conformation tensor A (xx, yy, zz, xy, xz, yz) of the source,
+    /// the identity at equilibrium, defined through its stress, σ(p) = G0 (A − I) with
+    /// G0 the source's instantaneous modulus (Σ G_k of a conformation model; (4/15)
+    /// ⟨Σ|r|⟩ per chain for slip-links). Its stretch is carried by tr A (λ² = tr A/3).
+    Neutral(Vec<[Real; 6]>),
     /// A model's own full state, encoded by that model.
     Native(Vec<u8>),
 }
@@ -133,8 +141,12 @@ pub trait MicroModel: Send {
     /// Molecular diagnostics per held particle.
     fn diagnostics(&self, out: &mut [Diagnostics]);
 
-    /// Export the full state.
+    /// Export the full state (a checkpoint: importing it continues bit for bit).
     fn export_state(&self) -> ModelState;
+
+    /// Export the model-neutral summary ([`StatePayload::Neutral`], or
+    /// [`StatePayload::None`] for a model without micro state) for a swap to another model.
+    fn export_neutral(&self) -> ModelState;
 
     /// Import a state exported by this model (native) or a model-neutral one.
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError>;

@@ -13,7 +13,10 @@ pub mod run;
 pub mod wire;
 
 pub use names::{Channel, PREFIX_ENV, PROJECT_PREFIX, Role, node_name, run_of_name, service_name};
-pub use run::{RUN_FILE, RunFileError, RunId, RunInfo, checkpoint_path, model_file_name};
+pub use run::{
+    MACRO_FILE, RUN_FILE, RunFileError, RunId, RunInfo, micro_file_name, model_file_name,
+    parse_micro_file_name, parse_state_dir_name, partial_dir, state_dir, state_dir_name,
+};
 pub use wire::*;
 
 /// Number of bins of the entanglement density along the chain, n(s/L) (SPEC §4.1, M = 25).

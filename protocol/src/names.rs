@@ -37,10 +37,15 @@ pub enum Channel {
     /// Event: a worker wakes the macro after it sent σ(p), diagnostics or a message;
     /// the macro hears a worker's death on it.
     WakeMacro,
+    /// Request–response [`crate::CommandMsg`] → [`crate::CommandReply`]: user commands
+    /// (`mss swap`, `mss workers`) → the macro. Named with the macro's session id (in
+    /// `RUN_DIR/status.json`), which outlives the worker pools a run starts; every run
+    /// has it, in-process runs included.
+    Command,
 }
 
 impl Channel {
-    /// Every channel of a run.
+    /// Every channel of a worker pool (the command service is the macro's own).
     pub const ALL: [Channel; 7] = [
         Channel::Kappa,
         Channel::Sigma,
@@ -60,6 +65,7 @@ impl Channel {
             Channel::WorkerMsg => "worker-msg",
             Channel::WakeWorkers => "wake-workers",
             Channel::WakeMacro => "wake-macro",
+            Channel::Command => "command",
         }
     }
 }
@@ -79,6 +85,11 @@ pub enum Role {
         /// The worker's process id.
         pid: u32,
     },
+    /// A user command (`mss swap`, `mss workers`) talking to the macro.
+    Command {
+        /// The sender's process id.
+        pid: u32,
+    },
 }
 
 /// The iceoryx2 node name of a process in run `run` (shown by `mss services`).
@@ -86,6 +97,7 @@ pub fn node_name(run: RunId, role: Role) -> String {
     match role {
         Role::Macro => format!("mss/{run}/macro"),
         Role::Worker { pid } => format!("mss/{run}/worker/{pid}"),
+        Role::Command { pid } => format!("mss/{run}/command/{pid}"),
     }
 }
 
@@ -106,7 +118,7 @@ mod tests {
         let b = RunId(0x1235);
         let mut all = Vec::new();
         for run in [a, b] {
-            for ch in Channel::ALL {
+            for ch in Channel::ALL.into_iter().chain([Channel::Command]) {
                 let n = service_name(run, ch);
                 assert!(n.len() < 255);
                 assert_eq!(run_of_name(&n), Some(run));

@@ -1,5 +1,6 @@
 //! Run identity and the run file `RUN_DIR/run.json` that lets a worker attach to a run.
 
+use crate::StatePlace;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -88,13 +89,55 @@ pub fn model_file_name(epoch: u32) -> String {
     format!("model-epoch-{epoch}.json")
 }
 
-/// The checkpoint file of the particle range starting at `first`, written at `step`.
-pub fn checkpoint_path(run_dir: &Path, step: u64, first: u64) -> PathBuf {
-    run_dir
-        .join("checkpoints")
-        .join(format!("step-{step:010}"))
-        .join(format!("micro-{first:09}.bin"))
+/// The directory name of a state set: `step-SSSSSSSSSS-eEEE` (the step the state is at,
+/// i.e. the next step to run, and the model epoch of the state).
+pub fn state_dir_name(step: u64, epoch: u32) -> String {
+    format!("step-{step:010}-e{epoch:03}")
 }
+
+/// The (step, epoch) of a state directory name written by [`state_dir_name`].
+pub fn parse_state_dir_name(name: &str) -> Option<(u64, u32)> {
+    let rest = name.strip_prefix("step-")?;
+    let (s, e) = rest.split_once("-e")?;
+    if s.len() != 10 || e.len() < 3 || !s.bytes().chain(e.bytes()).all(|b| b.is_ascii_digit()) {
+        return None;
+    }
+    Some((s.parse().ok()?, e.parse().ok()?))
+}
+
+/// The directory of the state set of `place` at (`step`, `epoch`) in a run directory:
+/// `checkpoints/step-…-e…` or `handover/step-…-e…`.
+pub fn state_dir(run_dir: &Path, place: StatePlace, step: u64, epoch: u32) -> PathBuf {
+    let parent = match place {
+        StatePlace::Initial | StatePlace::Checkpoint => "checkpoints",
+        StatePlace::Handover => "handover",
+    };
+    run_dir.join(parent).join(state_dir_name(step, epoch))
+}
+
+/// The directory a state set is written into before it is complete (then renamed to
+/// [`state_dir`]): the same name with `.partial`.
+pub fn partial_dir(dir: &Path) -> PathBuf {
+    let mut name = dir.file_name().unwrap_or_default().to_os_string();
+    name.push(".partial");
+    dir.with_file_name(name)
+}
+
+/// The micro state file of the particle range starting at `first` in a state directory.
+pub fn micro_file_name(first: u64) -> String {
+    format!("micro-{first:09}.bin")
+}
+
+/// The first particle of a micro state file name written by [`micro_file_name`].
+pub fn parse_micro_file_name(name: &str) -> Option<u64> {
+    let d = name.strip_prefix("micro-")?.strip_suffix(".bin")?;
+    (d.len() >= 9 && d.bytes().all(|b| b.is_ascii_digit()))
+        .then(|| d.parse().ok())
+        .flatten()
+}
+
+/// The macro state file in a checkpoint directory.
+pub const MACRO_FILE: &str = "macro.bin";
 
 /// Errors reading or writing the run file.
 #[derive(Debug, thiserror::Error)]
@@ -156,5 +199,29 @@ impl RunInfo {
             });
         }
         Ok(info)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn state_names_round_trip() {
+        let n = state_dir_name(1234, 2);
+        assert_eq!(n, "step-0000001234-e002");
+        assert_eq!(parse_state_dir_name(&n), Some((1234, 2)));
+        assert_eq!(parse_state_dir_name("step-0000001234-e002.partial"), None);
+        assert_eq!(parse_state_dir_name("step-12-e002"), None);
+        let f = micro_file_name(100);
+        assert_eq!(f, "micro-000000100.bin");
+        assert_eq!(parse_micro_file_name(&f), Some(100));
+        assert_eq!(parse_micro_file_name("micro-000000100.bin.tmp"), None);
+        let d = state_dir(Path::new("/r"), StatePlace::Checkpoint, 5, 1);
+        assert_eq!(d, Path::new("/r/checkpoints/step-0000000005-e001"));
+        assert_eq!(
+            partial_dir(&d),
+            Path::new("/r/checkpoints/step-0000000005-e001.partial")
+        );
     }
 }

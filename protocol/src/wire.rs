@@ -9,7 +9,9 @@ use crate::run::RunId;
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this wire protocol; a worker of another version is refused at registration.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// Version 2: state places on Assign and Checkpoint (restore, resize, swap through files),
+/// checksums on acknowledgements, the command service.
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// A 3×3 tensor, row-major: `m[r][c]`. For κ, `m[0][1]` = ∂v_x/∂y (κ_αβ = ∂v_α/∂x_β);
 /// a 2D flow has a zero z row and column.
@@ -69,26 +71,27 @@ impl StepHeader {
 pub mod caps {
     /// Answers diagnostics requests.
     pub const DIAGNOSTICS: u32 = 1;
-    /// Writes checkpoints of its range.
+    /// Writes the state of its range to files (checkpoints, handovers).
     pub const CHECKPOINT: u32 = 2;
-    /// Swaps its model at an epoch change.
-    pub const SWAP: u32 = 4;
+    /// Starts its range from state files (restore, resize, model swap).
+    pub const RESTORE: u32 = 4;
     /// Everything this version of the worker does.
-    pub const ALL: u32 = DIAGNOSTICS | CHECKPOINT | SWAP;
+    pub const ALL: u32 = DIAGNOSTICS | CHECKPOINT | RESTORE;
 }
 
 /// Kinds of [`ControlMsg`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[repr(u32)]
 pub enum ControlKind {
-    /// Take the particle range `first .. first + count` as worker `worker`.
+    /// Take the particle range `first .. first + count` as worker `worker`, with the
+    /// model of epoch `epoch`, starting from the state files at `place` (or the model's
+    /// initial state).
     Assign = 1,
     /// Refuse a registration (the run has all its workers, or a mismatch).
     Reject = 2,
-    /// Write the state of the range to the checkpoint file of `step`.
+    /// Write the state of the range to the state directory `place` of (`step`,
+    /// `state_epoch`): native, or the model-neutral summary when `neutral` is 1.
     Checkpoint = 3,
-    /// Rebuild the model from the parameter file of epoch `epoch`, carrying the state.
-    Swap = 4,
     /// Publish the diagnostics of the range (for output step `step`).
     Diagnostics = 5,
     /// Exit cleanly.
@@ -99,7 +102,30 @@ impl ControlKind {
     /// The kind with code `c`.
     pub fn from_code(c: u32) -> Option<Self> {
         use ControlKind::*;
-        [Assign, Reject, Checkpoint, Swap, Diagnostics, Shutdown]
+        [Assign, Reject, Checkpoint, Diagnostics, Shutdown]
+            .into_iter()
+            .find(|k| *k as u32 == c)
+    }
+}
+
+/// Where the state files of a range live (the `place` of Assign and Checkpoint): the
+/// directory is [`crate::state_dir`] of (place, step, state epoch) in the run directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum StatePlace {
+    /// No files: the model's initial (equilibrium) state.
+    Initial = 0,
+    /// A checkpoint: `RUN_DIR/checkpoints/step-S-eE`.
+    Checkpoint = 1,
+    /// A handover between models or pools: `RUN_DIR/handover/step-S-eE`.
+    Handover = 2,
+}
+
+impl StatePlace {
+    /// The place with code `c`.
+    pub fn from_code(c: u32) -> Option<Self> {
+        use StatePlace::*;
+        [Initial, Checkpoint, Handover]
             .into_iter()
             .find(|k| *k as u32 == c)
     }
@@ -108,7 +134,7 @@ impl ControlKind {
 /// A control message, macro → workers. Every worker receives every message; `target`
 /// names the worker it is for (its registration tag), or 0 for all.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("mss::ControlMsg/1")]
+#[type_name("mss::ControlMsg/2")]
 #[repr(C)]
 pub struct ControlMsg {
     /// The run.
@@ -119,7 +145,7 @@ pub struct ControlMsg {
     pub kind: u32,
     /// Worker index given by `Assign`.
     pub worker: u32,
-    /// Model epoch (Assign: the current one; Swap: the new one).
+    /// Model epoch of the run (Assign: the epoch whose model file the worker builds).
     pub epoch: u32,
     /// Reject: the reason code ([`RejectReason`]).
     pub reason: u32,
@@ -135,6 +161,16 @@ pub struct ControlMsg {
     pub seed: u64,
     /// Assign: the macro's iceoryx2 node id, which the worker watches for the macro's death.
     pub macro_node: u128,
+    /// Assign: where the range's state comes from; Checkpoint: where it goes
+    /// ([`StatePlace`] code).
+    pub place: u32,
+    /// Checkpoint: 1 to write the model-neutral summary (a swap to another model), 0 the
+    /// native state.
+    pub neutral: u32,
+    /// Assign and Checkpoint: the epoch of the state files (`step` is their step).
+    pub state_epoch: u32,
+    /// Zero.
+    pub reserved: u32,
 }
 
 impl ControlMsg {
@@ -153,6 +189,10 @@ impl ControlMsg {
             particles: 0,
             seed: 0,
             macro_node: 0,
+            place: StatePlace::Initial as u32,
+            neutral: 0,
+            state_epoch: 0,
+            reserved: 0,
         }
     }
 
@@ -205,7 +245,7 @@ pub enum WorkerMsgKind {
     Register = 1,
     /// The worker built its model for the assigned range and waits for κ.
     Ready = 2,
-    /// A checkpoint or swap is done (`step` / `epoch` say which).
+    /// A checkpoint is written (`step`, `crc`, `len` say which and what).
     Ack = 3,
     /// The worker failed; `text` says why. It exits after sending this.
     Error = 4,
@@ -226,7 +266,7 @@ pub const TEXT_LEN: usize = 480;
 
 /// A message, worker → macro.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("mss::WorkerMsg/1")]
+#[type_name("mss::WorkerMsg/2")]
 #[repr(C)]
 pub struct WorkerMsg {
     /// The run.
@@ -255,6 +295,10 @@ pub struct WorkerMsg {
     pub epoch: u32,
     /// Which [`ControlKind`] an Ack answers.
     pub acked: u32,
+    /// Ack of a Checkpoint: CRC-32 of the state file's body.
+    pub crc: u32,
+    /// Ack of a Checkpoint: length of the state file's body in bytes.
+    pub len: u64,
     /// Length of `text` in bytes.
     pub text_len: u32,
     /// Error text (UTF-8).
@@ -281,6 +325,8 @@ impl WorkerMsg {
             worker: 0,
             epoch: 0,
             acked: 0,
+            crc: 0,
+            len: 0,
             text_len: 0,
             text: [0; TEXT_LEN],
         }
@@ -288,24 +334,145 @@ impl WorkerMsg {
 
     /// Set the text, cut at a character boundary to fit.
     pub fn with_text(mut self, text: &str) -> Self {
-        let mut end = text.len().min(TEXT_LEN);
-        while !text.is_char_boundary(end) {
-            end -= 1;
-        }
-        self.text[..end].copy_from_slice(&text.as_bytes()[..end]);
-        self.text_len = end as u32;
+        self.text_len = put_text(&mut self.text, text);
         self
     }
 
     /// The text.
     pub fn text(&self) -> String {
-        let n = (self.text_len as usize).min(TEXT_LEN);
-        String::from_utf8_lossy(&self.text[..n]).into_owned()
+        get_text(&self.text, self.text_len)
     }
 
     /// The worker's model, if the code is known.
     pub fn model(&self) -> Option<ModelKind> {
         ModelKind::from_code(self.model)
+    }
+}
+
+/// Copy `text` into a fixed buffer, cut at a character boundary; returns its length.
+pub fn put_text<const N: usize>(buf: &mut [u8; N], text: &str) -> u32 {
+    let mut end = text.len().min(N);
+    while !text.is_char_boundary(end) {
+        end -= 1;
+    }
+    buf.fill(0);
+    buf[..end].copy_from_slice(&text.as_bytes()[..end]);
+    end as u32
+}
+
+/// The text of a fixed buffer of which `len` bytes are used (invalid UTF-8 replaced, a
+/// length past the buffer cut to it: a malformed message never panics).
+pub fn get_text<const N: usize>(buf: &[u8; N], len: u32) -> String {
+    let n = (len as usize).min(N);
+    String::from_utf8_lossy(&buf[..n]).into_owned()
+}
+
+/// Kinds of [`CommandMsg`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum CommandKind {
+    /// Swap the micro model (`mss swap`).
+    Swap = 1,
+    /// Resize the worker pool (`mss workers`).
+    Workers = 2,
+}
+
+impl CommandKind {
+    /// The kind with code `c`.
+    pub fn from_code(c: u32) -> Option<Self> {
+        [CommandKind::Swap, CommandKind::Workers]
+            .into_iter()
+            .find(|k| *k as u32 == c)
+    }
+}
+
+/// Length of the text of a [`CommandMsg`].
+pub const COMMAND_TEXT_LEN: usize = 240;
+
+/// A user command to a running macro (`mss swap`, `mss workers`), on the request–response
+/// service `command`; the macro applies it at the next step boundary and answers with a
+/// [`CommandReply`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("mss::Command/1")]
+#[repr(C)]
+pub struct CommandMsg {
+    /// The macro's session id (in `RUN_DIR/status.json`); another is refused.
+    pub run_id: u64,
+    /// [`CommandKind`] code.
+    pub kind: u32,
+    /// [`PROTOCOL_VERSION`] of the sender.
+    pub protocol_version: u32,
+    /// Swap: [`ModelKind`] code of the new model.
+    pub model: u32,
+    /// Workers: the new number of workers (0: the model runs in the macro's process).
+    pub workers: u32,
+    /// Length of `text` in bytes.
+    pub text_len: u32,
+    /// Zero.
+    pub reserved: u32,
+    /// Swap: the file in the run directory holding the new model's parameters (JSON),
+    /// written by the sender; empty for the model's defaults.
+    pub text: [u8; COMMAND_TEXT_LEN],
+}
+
+impl CommandMsg {
+    /// A command of `kind` to session `run`, other fields zero.
+    pub fn new(run: RunId, kind: CommandKind) -> Self {
+        CommandMsg {
+            run_id: run.0,
+            kind: kind as u32,
+            protocol_version: PROTOCOL_VERSION,
+            model: 0,
+            workers: 0,
+            text_len: 0,
+            reserved: 0,
+            text: [0; COMMAND_TEXT_LEN],
+        }
+    }
+
+    /// The text.
+    pub fn text(&self) -> String {
+        get_text(&self.text, self.text_len)
+    }
+}
+
+/// The macro's answer to a [`CommandMsg`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("mss::CommandReply/1")]
+#[repr(C)]
+pub struct CommandReply {
+    /// 1: done; 0: refused (`text` says why).
+    pub accepted: u32,
+    /// The model epoch after the command.
+    pub epoch: u32,
+    /// The step at which it was applied.
+    pub step: u64,
+    /// The number of workers after the command.
+    pub workers: u32,
+    /// Length of `text` in bytes.
+    pub text_len: u32,
+    /// What was done, or why not.
+    pub text: [u8; TEXT_LEN],
+}
+
+impl CommandReply {
+    /// A reply.
+    pub fn new(accepted: bool, step: u64, epoch: u32, workers: u32, text: &str) -> Self {
+        let mut r = CommandReply {
+            accepted: u32::from(accepted),
+            epoch,
+            step,
+            workers,
+            text_len: 0,
+            text: [0; TEXT_LEN],
+        };
+        r.text_len = put_text(&mut r.text, text);
+        r
+    }
+
+    /// The text.
+    pub fn text(&self) -> String {
+        get_text(&self.text, self.text_len)
     }
 }
 
@@ -324,7 +491,7 @@ mod tests {
         for k in [
             ControlKind::Assign,
             ControlKind::Shutdown,
-            ControlKind::Swap,
+            ControlKind::Checkpoint,
         ] {
             assert_eq!(ControlKind::from_code(k as u32), Some(k));
         }

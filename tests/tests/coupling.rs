@@ -495,9 +495,30 @@ fn replies_with_a_wrong_step_epoch_or_range_are_errors_never_used() {
     })
 }
 
+/// State files written by 2 workers, read by 3 workers of another model (a swap through
+/// a model-neutral handover) and by 1 worker of the same model (a resize through a
+/// checkpoint): every σ(p) after matches the same done in-process bit for bit.
 #[test]
-fn checkpoint_and_model_swap_through_workers_match_the_same_in_process() {
+fn handover_and_checkpoint_files_between_pools_of_other_sizes_match_in_process() {
     watchdog("checkpoint and swap", || {
+        use macro_solver::coupling::Restore;
+        use protocol::StatePlace;
+        // What a run does: the partial directory, the workers' files, the rename.
+        let write_set = |run_dir: &Path,
+                         pool: &mut IceoryxPool,
+                         place: StatePlace,
+                         step: u64,
+                         epoch: u32,
+                         neutral: bool| {
+            let dir = protocol::state_dir(run_dir, place, step, epoch);
+            let partial = protocol::partial_dir(&dir);
+            std::fs::create_dir_all(&partial)?;
+            let files = pool
+                .save_state(run_dir, place, step, epoch, neutral)
+                .map_err(std::io::Error::other)?;
+            std::fs::rename(&partial, &dir)?;
+            Ok::<_, std::io::Error>((dir, files))
+        };
         let (n, dt, seed) = (101, 2e-3, 5);
         let before = ModelParams::OldroydB(UcmParams {
             lambda: 1.0,
@@ -514,43 +535,79 @@ fn checkpoint_and_model_swap_through_workers_match_the_same_in_process() {
         let mut reference = micro_pool::build_model(&before, 0, n, seed).unwrap();
         let mut kappa = vec![Mat3::zeros(); n];
         let (mut s_pool, mut s_ref) = (vec![Mat3::zeros(); n], vec![Mat3::zeros(); n]);
-        for step in 0..20u64 {
-            if step == 10 {
-                pool.checkpoint(step).unwrap();
-                for w in pool.workers() {
-                    let path = protocol::checkpoint_path(dir.path(), step, w.first as u64);
-                    let bytes = std::fs::read(&path).unwrap();
-                    let (state, _): (micro_pool::ModelState, usize) =
-                        bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-                            .unwrap();
-                    assert_eq!((state.first, state.count), (w.first, w.count));
-                }
-                pool.swap(&after, step).unwrap();
-                assert_eq!(
-                    (pool.epoch(), pool.model()),
-                    (1, micro_pool::ModelKind::Ucm)
+        let mut step_both =
+            |pool: &mut IceoryxPool, reference: &mut Box<dyn micro_pool::MicroModel>, step: u64| {
+                let t = step as Real * dt;
+                kappa
+                    .iter_mut()
+                    .enumerate()
+                    .for_each(|(i, k)| *k = synthetic_kappa(i, n, t));
+                let ctx = StepCtx {
+                    step,
+                    time: t,
+                    dt,
+                    seed,
+                };
+                pool.step(&ctx, &kappa, &mut s_pool).unwrap();
+                reference.advance(&ctx, &kappa, &mut s_ref).unwrap();
+                assert!(
+                    bits(&[s_pool.clone()]) == bits(&[s_ref.clone()]),
+                    "step {step} differs"
                 );
-                let state = reference.export_state();
-                reference = micro_pool::build_model(&after, 0, n, seed).unwrap();
-                reference.import_state(&state).unwrap();
-            }
-            let t = step as Real * dt;
-            kappa
-                .iter_mut()
-                .enumerate()
-                .for_each(|(i, k)| *k = synthetic_kappa(i, n, t));
-            let ctx = StepCtx {
-                step,
-                time: t,
-                dt,
-                seed,
             };
-            pool.step(&ctx, &kappa, &mut s_pool).unwrap();
-            reference.advance(&ctx, &kappa, &mut s_ref).unwrap();
-            assert!(
-                bits(&[s_pool.clone()]) == bits(&[s_ref.clone()]),
-                "step {step} differs"
-            );
+        for step in 0..10u64 {
+            step_both(&mut pool, &mut reference, step);
+        }
+        // A checkpoint of the 2 workers (native) and a handover (model-neutral).
+        let (ck, files) =
+            write_set(dir.path(), &mut pool, StatePlace::Checkpoint, 10, 0, false).unwrap();
+        assert_eq!(
+            files.iter().map(|f| (f.first, f.count)).collect::<Vec<_>>(),
+            vec![(0, 51), (51, 50)]
+        );
+        assert!(ck.join("micro-000000051.bin").exists());
+        write_set(dir.path(), &mut pool, StatePlace::Handover, 10, 0, true).unwrap();
+        pool.shutdown().unwrap();
+        drop(pool);
+        // Epoch 1: 3 workers of the other model from the handover.
+        std::fs::write(
+            dir.path().join(protocol::model_file_name(1)),
+            serde_json::to_string(&after).unwrap(),
+        )
+        .unwrap();
+        let mut o = options(&prefix, dir.path(), 3, "mss");
+        o.epoch = 1;
+        o.restore = Some(Restore {
+            place: StatePlace::Handover,
+            step: 10,
+            epoch: 0,
+        });
+        let mut pool = IceoryxPool::launch(&after, n, seed, o).unwrap();
+        assert_eq!(
+            (pool.epoch(), pool.model()),
+            (1, micro_pool::ModelKind::Ucm)
+        );
+        let saved = reference.export_state();
+        let neutral = reference.export_neutral();
+        let mut swapped = micro_pool::build_model(&after, 0, n, seed).unwrap();
+        swapped.import_state(&neutral).unwrap();
+        for step in 10..20u64 {
+            step_both(&mut pool, &mut swapped, step);
+        }
+        pool.shutdown().unwrap();
+        drop(pool);
+        // Back at the checkpoint with 1 worker of the first model (a resize).
+        let mut o = options(&prefix, dir.path(), 1, "mss");
+        o.restore = Some(Restore {
+            place: StatePlace::Checkpoint,
+            step: 10,
+            epoch: 0,
+        });
+        let mut pool = IceoryxPool::launch(&before, n, seed, o).unwrap();
+        let mut resumed = micro_pool::build_model(&before, 0, n, seed).unwrap();
+        resumed.import_state(&saved).unwrap();
+        for step in 10..20u64 {
+            step_both(&mut pool, &mut resumed, step);
         }
         pool.shutdown().unwrap();
     })

@@ -8,18 +8,19 @@
 //! watched through `waitpid` every tick, every worker through iceoryx2's node list, so a
 //! killed worker stops the run within a second with an error that names it and the step.
 
-use super::{Coupling, CouplingError};
+use super::{Coupling, CouplingError, Restore, check_kappa};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use micro_pool::handover::Written;
 use micro_pool::ipc::{self, EVENT_DEAD, Ipc, Liveness, Mode, Services, iox};
 use micro_pool::math::{Mat3, Real};
 use micro_pool::{Diagnostics, ModelKind, ModelParams, RelaxationTimes, StepCtx};
 use protocol::{
     ControlKind, ControlMsg, KappaWord, PROTOCOL_VERSION, RejectReason, Role, RunId, RunInfo,
-    StepHeader, Stress, WorkerMsg, WorkerMsgKind,
+    StatePlace, StepHeader, Stress, WorkerMsg, WorkerMsgKind,
 };
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -73,6 +74,10 @@ pub struct PoolOptions {
     pub register_timeout: Duration,
     /// How long one step may take before the run stops (a hung worker).
     pub step_timeout: Duration,
+    /// The model epoch the pool starts in (its parameter file is `model-epoch-E.json`).
+    pub epoch: u32,
+    /// The state files the workers start from (else the model's initial state).
+    pub restore: Option<Restore>,
 }
 
 impl PoolOptions {
@@ -88,6 +93,8 @@ impl PoolOptions {
             prefix: None,
             register_timeout: Duration::from_secs(60),
             step_timeout: Duration::from_secs(600),
+            epoch: 0,
+            restore: None,
         }
     }
 }
@@ -188,6 +195,8 @@ pub struct IceoryxPool {
     timing: StepTiming,
     failed: Option<String>,
     shut_down: bool,
+    restore: Option<Restore>,
+    notes: Vec<String>,
 }
 
 fn err(msg: impl Into<String>) -> CouplingError {
@@ -263,7 +272,7 @@ impl IceoryxPool {
                 run_dir.display()
             ))
         })?;
-        let model_file = protocol::model_file_name(0);
+        let model_file = protocol::model_file_name(opts.epoch);
         let json = serde_json::to_string_pretty(params).expect("model parameters serialize");
         std::fs::write(run_dir.join(&model_file), json).map_err(|e| {
             err(format!(
@@ -366,7 +375,7 @@ impl IceoryxPool {
             params: params.clone(),
             particles,
             seed,
-            epoch: 0,
+            epoch: opts.epoch,
             slots,
             received: vec![false; w],
             last_node_check: Instant::now(),
@@ -374,6 +383,8 @@ impl IceoryxPool {
             timing: StepTiming::default(),
             failed: None,
             shut_down: false,
+            restore: opts.restore,
+            notes: Vec::new(),
         };
         if let WorkerSource::Spawn { exe, threads, .. } = &opts.workers {
             pool.spawn(exe.clone(), *threads)?;
@@ -401,6 +412,9 @@ impl IceoryxPool {
                 .try_clone()
                 .map_err(|e| err(format!("{}: {e}", log_path.display())))?;
             let mut cmd = Command::new(&exe);
+            // A process group of its own: a Ctrl-C at the terminal reaches the macro only,
+            // which then checkpoints with its workers and stops them itself.
+            std::os::unix::process::CommandExt::process_group(&mut cmd, 0);
             if !is_micro_worker {
                 cmd.arg("worker");
             }
@@ -487,8 +501,13 @@ impl IceoryxPool {
                 } else {
                     String::new()
                 };
+                let notes = if self.notes.is_empty() {
+                    String::new()
+                } else {
+                    format!("; {}", self.notes.join("; "))
+                };
                 return Err(err(format!(
-                    "only {n} of {w} workers registered ({ready} ready) within {:.0} s for run {} in {}{hint}",
+                    "only {n} of {w} workers registered ({ready} ready) within {:.0} s for run {} in {}{hint}{notes}",
                     opts.register_timeout.as_secs_f64(),
                     self.run,
                     self.run_dir.display()
@@ -500,22 +519,51 @@ impl IceoryxPool {
         }
     }
 
-    fn on_register(&mut self, m: &WorkerMsg) -> Result<(), CouplingError> {
-        if m.protocol_version != PROTOCOL_VERSION {
-            self.reject(m.tag, RejectReason::ProtocolVersion)?;
-            return Err(err(format!(
-                "worker pid {} speaks protocol version {}, this run version {PROTOCOL_VERSION}",
-                m.pid, m.protocol_version
-            )));
+    /// A worker that cannot join (another protocol version, another model) is told so
+    /// and noted; the run goes on with the workers it has (or waits for the right ones).
+    fn refuse(&mut self, m: &WorkerMsg) -> Result<bool, CouplingError> {
+        let (reason, why) = if m.protocol_version != PROTOCOL_VERSION {
+            (
+                RejectReason::ProtocolVersion,
+                format!(
+                    "speaks protocol version {}, this run version {PROTOCOL_VERSION}",
+                    m.protocol_version
+                ),
+            )
+        } else if m.model() != Some(self.params.kind()) {
+            (
+                RejectReason::Model,
+                format!(
+                    "carries model code {}, the run needs {}",
+                    m.model,
+                    self.params.kind()
+                ),
+            )
+        } else {
+            return Ok(false);
+        };
+        self.reject(m.tag, reason)?;
+        self.notes
+            .push(format!("refused a worker (pid {}): it {why}", m.pid));
+        Ok(true)
+    }
+
+    /// A registration while the pool runs: refused (another version or model, or full).
+    fn refuse_late(&mut self, m: &WorkerMsg) -> Result<(), CouplingError> {
+        if self.refuse(m)? {
+            return Ok(());
         }
-        if m.model() != Some(self.params.kind()) {
-            self.reject(m.tag, RejectReason::Model)?;
-            return Err(err(format!(
-                "worker pid {} carries model code {}, the run needs {}",
-                m.pid,
-                m.model,
-                self.params.kind()
-            )));
+        self.reject(m.tag, RejectReason::Full)?;
+        self.notes.push(format!(
+            "refused a worker (pid {}): the run has all its workers",
+            m.pid
+        ));
+        Ok(())
+    }
+
+    fn on_register(&mut self, m: &WorkerMsg) -> Result<(), CouplingError> {
+        if self.refuse(m)? {
+            return Ok(());
         }
         let free = |s: &Slot| !s.registered;
         let index = if m.slot != WorkerMsg::ANY_SLOT {
@@ -541,6 +589,11 @@ impl IceoryxPool {
         a.particles = self.particles as u64;
         a.seed = self.seed;
         a.macro_node = self.node.id().value();
+        if let Some(r) = self.restore {
+            a.place = r.place as u32;
+            a.step = r.step;
+            a.state_epoch = r.epoch;
+        }
         self.send_control(a)
     }
 
@@ -563,7 +616,7 @@ impl IceoryxPool {
                     ..slot.info(i)
                 };
                 ipc::cleanup_dead_nodes(&self.node);
-                return Err(self.fail(format!("{info} {} {at}; {log}", describe_status(status))));
+                return Err(self.lost(format!("{info} {} {at}; {log}", describe_status(status))));
             }
         }
         if self.last_node_check.elapsed() >= NODE_CHECK {
@@ -586,7 +639,7 @@ impl IceoryxPool {
                             .map(log_tail)
                             .unwrap_or_default();
                         return Err(
-                            self.fail(format!("{info} {} {at}; {log}", describe_status(status)))
+                            self.lost(format!("{info} {} {at}; {log}", describe_status(status)))
                         );
                     }
                     let what = if state == Liveness::Dead {
@@ -594,7 +647,7 @@ impl IceoryxPool {
                     } else {
                         "left the run"
                     };
-                    return Err(self.fail(format!(
+                    return Err(self.lost(format!(
                         "{info} {what} {at} (its iceoryx2 node is {state:?})"
                     )));
                 }
@@ -606,6 +659,12 @@ impl IceoryxPool {
     fn fail(&mut self, msg: String) -> CouplingError {
         self.failed = Some(msg.clone());
         err(msg)
+    }
+
+    /// A worker is gone: the pool is unusable, but fresh workers can take over.
+    fn lost(&mut self, msg: String) -> CouplingError {
+        self.failed = Some(msg.clone());
+        CouplingError::WorkerLost(msg)
     }
 
     fn worker_msgs(&mut self, step: u64) -> Result<(), CouplingError> {
@@ -630,7 +689,7 @@ impl IceoryxPool {
                         });
                     return Err(self.fail(format!("{who} failed at step {step}: {}", m.text())));
                 }
-                Some(WorkerMsgKind::Register) => self.reject(m.tag, RejectReason::Full)?,
+                Some(WorkerMsgKind::Register) => self.refuse_late(&m)?,
                 _ => {}
             }
         }
@@ -668,7 +727,7 @@ impl IceoryxPool {
                     .filter(|&i| !self.received[i])
                     .map(|i| self.slots[i].info(i).to_string())
                     .collect();
-                return Err(self.fail(format!(
+                return Err(self.lost(format!(
                     "no {what} for step {step} from {} within {:.0} s",
                     missing.join(", "),
                     self.step_timeout.as_secs_f64()
@@ -757,8 +816,13 @@ impl IceoryxPool {
         }
     }
 
-    fn await_acks(&mut self, kind: ControlKind, step: u64) -> Result<(), CouplingError> {
-        let mut acked = vec![false; self.slots.len()];
+    /// Wait for every worker's Ack of `kind` at `step`; returns each worker's (crc, len).
+    fn await_acks(
+        &mut self,
+        kind: ControlKind,
+        step: u64,
+    ) -> Result<Vec<(u32, u64)>, CouplingError> {
+        let mut acked = vec![None; self.slots.len()];
         let start = Instant::now();
         loop {
             while let Some(s) = self
@@ -768,10 +832,15 @@ impl IceoryxPool {
             {
                 let m = *s.payload();
                 drop(s);
+                if m.run_id != self.run.0 {
+                    continue;
+                }
                 let idx = self.slots.iter().position(|s| s.tag == m.tag);
                 match (WorkerMsgKind::from_code(m.kind), idx) {
-                    (Some(WorkerMsgKind::Ack), Some(i)) if m.acked == kind as u32 => {
-                        acked[i] = true
+                    (Some(WorkerMsgKind::Ack), Some(i))
+                        if m.acked == kind as u32 && m.step == step =>
+                    {
+                        acked[i] = Some((m.crc, m.len))
                     }
                     (Some(WorkerMsgKind::Error), Some(i)) => {
                         let info = self.slots[i].info(i);
@@ -780,52 +849,23 @@ impl IceoryxPool {
                             m.text()
                         )));
                     }
+                    (Some(WorkerMsgKind::Register), _) => self.refuse_late(&m)?,
                     _ => {}
                 }
             }
-            if acked.iter().all(|a| *a) {
-                return Ok(());
+            if acked.iter().all(|a| a.is_some()) {
+                return Ok(acked.into_iter().map(|a| a.expect("all acked")).collect());
             }
             self.wake_me
                 .timed_wait(|_| {}, TICK)
                 .map_err(iox("wait for workers"))?;
             self.check_children(Some(step))?;
             if start.elapsed() > self.step_timeout {
-                return Err(self.fail(format!(
+                return Err(self.lost(format!(
                     "{kind:?} at step {step} not acknowledged within the step timeout"
                 )));
             }
         }
-    }
-
-    /// Every worker writes the state of its range to `RUN_DIR/checkpoints/step-N/`.
-    pub fn checkpoint(&mut self, step: u64) -> Result<(), CouplingError> {
-        self.ensure_usable()?;
-        let mut m = ControlMsg::new(self.run, ControlKind::Checkpoint, 0);
-        m.step = step;
-        m.epoch = self.epoch;
-        self.send_control(m)?;
-        self.await_acks(ControlKind::Checkpoint, step)
-    }
-
-    /// Swap every worker to the model `params` (next epoch), carrying the state over;
-    /// replies of the old epoch are refused from then on.
-    pub fn swap(&mut self, params: &ModelParams, step: u64) -> Result<(), CouplingError> {
-        self.ensure_usable()?;
-        params.validate()?;
-        let epoch = self.epoch + 1;
-        let path = self.run_dir.join(protocol::model_file_name(epoch));
-        let json = serde_json::to_string_pretty(params).expect("model parameters serialize");
-        std::fs::write(&path, json)
-            .map_err(|e| err(format!("cannot write {}: {e}", path.display())))?;
-        let mut m = ControlMsg::new(self.run, ControlKind::Swap, 0);
-        m.step = step;
-        m.epoch = epoch;
-        self.send_control(m)?;
-        self.await_acks(ControlKind::Swap, step)?;
-        self.epoch = epoch;
-        self.params = params.clone();
-        Ok(())
     }
 
     fn shutdown_impl(&mut self) {
@@ -893,6 +933,7 @@ impl Coupling for IceoryxPool {
                 sigma.len()
             )));
         }
+        check_kappa(self.params.kind(), ctx.step, kappa)?;
         let t0 = Instant::now();
         let dim = if ipc::is_planar(kappa) { 2 } else { 3 };
         let mut sample = self
@@ -918,7 +959,7 @@ impl Coupling for IceoryxPool {
         let sample = unsafe { sample.assume_init() };
         let delivered = sample.send().map_err(iox("send κ"))?;
         if delivered < self.slots.len() {
-            return Err(self.fail(format!(
+            return Err(self.lost(format!(
                 "κ of step {} reached {delivered} of {} workers",
                 ctx.step,
                 self.slots.len()
@@ -986,6 +1027,44 @@ impl Coupling for IceoryxPool {
             }
             Ok(pool.received.iter().all(|r| *r))
         })
+    }
+
+    fn save_state(
+        &mut self,
+        _run_dir: &Path,
+        place: StatePlace,
+        step: u64,
+        epoch: u32,
+        neutral: bool,
+    ) -> Result<Vec<Written>, CouplingError> {
+        self.ensure_usable()?;
+        let mut m = ControlMsg::new(self.run, ControlKind::Checkpoint, 0);
+        m.step = step;
+        m.epoch = self.epoch;
+        m.place = place as u32;
+        m.state_epoch = epoch;
+        m.neutral = u32::from(neutral);
+        self.send_control(m)?;
+        let acks = self.await_acks(ControlKind::Checkpoint, step)?;
+        Ok(self
+            .slots
+            .iter()
+            .zip(acks)
+            .map(|(s, (crc, len))| Written {
+                first: s.first,
+                count: s.count,
+                crc,
+                len,
+            })
+            .collect())
+    }
+
+    fn workers(&self) -> Vec<WorkerInfo> {
+        IceoryxPool::workers(self)
+    }
+
+    fn notes(&mut self) -> Vec<String> {
+        std::mem::take(&mut self.notes)
     }
 
     fn describe(&self) -> String {

@@ -7,11 +7,14 @@
 pub mod iceoryx;
 mod inprocess;
 
-pub use iceoryx::{IceoryxPool, PoolOptions, WorkerSource};
+pub use iceoryx::{IceoryxPool, PoolOptions, WorkerInfo, WorkerSource};
 pub use inprocess::InProcess;
 
+use micro_pool::handover::Written;
 use micro_pool::math::{Mat3, Real};
 use micro_pool::{Diagnostics, MicroError, ModelKind, RelaxationTimes, StepCtx};
+use protocol::StatePlace;
+use std::path::Path;
 
 /// Errors of a coupling backend.
 #[derive(Debug, thiserror::Error)]
@@ -19,9 +22,40 @@ pub enum CouplingError {
     /// The micro model stopped (non-finite values, lost positive definiteness, ...).
     #[error(transparent)]
     Micro(#[from] MicroError),
-    /// A transport failure (a worker died, a reply for the wrong step, a timeout, ...).
+    /// A transport failure (a reply for the wrong step, a worker's own error, a file
+    /// that cannot be written, ...): not cured by a restart.
     #[error("{0}")]
     Transport(String),
+    /// A worker process died, left, or stopped answering: the run can roll back to its
+    /// last checkpoint with fresh workers.
+    #[error("{0}")]
+    WorkerLost(String),
+}
+
+/// Where a coupling's micro state starts from: the state files of `place` at (`step`,
+/// `epoch`) in the run directory (`protocol::state_dir`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Restore {
+    /// Checkpoint or handover.
+    pub place: StatePlace,
+    /// Step of the state (the next step to run).
+    pub step: u64,
+    /// Epoch of the state files.
+    pub epoch: u32,
+}
+
+/// κ must be finite before any particle is advanced: a refused step leaves the micro
+/// state as it was (no particle half a step ahead), so the run can stop cleanly.
+pub fn check_kappa(model: ModelKind, step: u64, kappa: &[Mat3]) -> Result<(), CouplingError> {
+    match kappa.iter().position(|k| !k.iter().all(|x| x.is_finite())) {
+        None => Ok(()),
+        Some(particle) => Err(CouplingError::Micro(MicroError::NonFinite {
+            model,
+            particle,
+            step,
+            what: "κ",
+        })),
+    }
 }
 
 /// A source of polymer stress for every fluid particle.
@@ -50,6 +84,29 @@ pub trait Coupling {
 
     /// A human-readable description for the log (backend, workers, ranges).
     fn describe(&self) -> String;
+
+    /// Write the state of every particle range into the partial state directory of
+    /// `place` at (`step`, `epoch`) in `run_dir` (`protocol::partial_dir` of
+    /// `protocol::state_dir`, which must exist): the native state, or the model-neutral
+    /// summary when `neutral`. Returns what each file holds.
+    fn save_state(
+        &mut self,
+        run_dir: &Path,
+        place: StatePlace,
+        step: u64,
+        epoch: u32,
+        neutral: bool,
+    ) -> Result<Vec<Written>, CouplingError>;
+
+    /// The worker processes, in range order (none in-process).
+    fn workers(&self) -> Vec<WorkerInfo> {
+        Vec::new()
+    }
+
+    /// Things worth a log line that happened since the last call (a refused worker).
+    fn notes(&mut self) -> Vec<String> {
+        Vec::new()
+    }
 
     /// Stop the backend (workers exit); called once at the end of a run.
     fn shutdown(&mut self) -> Result<(), CouplingError> {

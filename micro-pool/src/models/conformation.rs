@@ -41,6 +41,46 @@ impl Law {
         }
     }
 
+    /// The mode tensors A_k of a model-neutral conformation A (σ = G0 (A − I), G0 the
+    /// source's modulus; see [`StatePayload::Neutral`]).
+    ///
+    /// One mode takes A itself. Several modes share the deviation by the mode's share of
+    /// the linear steady state: A_k − I = c_k (A − I) with c_k = τk G0/Σ_j G_j τ_j, so the
+    /// modulus-weighted mean of the A_k is A again (an export after the import gives A
+    /// back) and a state near steady linear flow lands near its own steady state (a slow
+    /// mode carries more of the deviation than a fast one). Where that would make a mode
+    /// tensor lose positive definiteness (strong compression), every mode takes A. The
+    /// non-stretching law first drops the stretch: A ← 3A/tr A.
+    fn split(&self, a: &Mat3) -> Result<Vec<Mat3>, &'static str> {
+        if !a.iter().all(|x| x.is_finite()) {
+            return Err("not finite");
+        }
+        if min_eigenvalue(a) <= 0.0 {
+            return Err("not positive definite");
+        }
+        let (a, modes, nonstretch) = match self {
+            Law::Ucm(_) => return Ok(vec![*a]),
+            Law::RoliePoly(p) => (*a, &p.modes, false),
+            Law::RoliePolyNonstretch(p) => (*a, &p.modes, true),
+        };
+        let a = if nonstretch { a * (3.0 / a.trace()) } else { a };
+        if modes.len() == 1 {
+            return Ok(vec![a]);
+        }
+        let i = Mat3::identity();
+        let g0: Real = modes.iter().map(|m| m.g).sum();
+        let eta: Real = modes.iter().map(|m| m.g * m.tau_d).sum();
+        let split: Vec<Mat3> = modes
+            .iter()
+            .map(|m| i + (a - i) * (m.tau_d * g0 / eta))
+            .collect();
+        if split.iter().all(|ak| min_eigenvalue(ak) > 0.0) {
+            Ok(split)
+        } else {
+            Ok(vec![a; modes.len()])
+        }
+    }
+
     /// Relax mode k over `dt` at fixed κ (κ enters only the non-stretching law).
     fn relax(&self, k: usize, a: &Mat3, kappa: &Mat3, dt: Real) -> Mat3 {
         match self {
@@ -226,6 +266,26 @@ impl MicroModel for ConformationModel {
         }
     }
 
+    fn export_neutral(&self) -> ModelState {
+        // σ = Σ G_k (A_k − I) = G0 (Ā − I) with G0 = Σ G_k and Ā the modulus-weighted mean.
+        let nm = self.law.modes();
+        let gsum: Real = (0..nm).map(|k| self.law.modulus(k)).sum();
+        let a = (0..self.count)
+            .map(|p| {
+                let m = (0..nm).fold(Mat3::zeros(), |w, k| {
+                    w + self.a[p * nm + k] * self.law.modulus(k)
+                }) / gsum;
+                sym_to_array(&m)
+            })
+            .collect();
+        ModelState {
+            model: self.kind,
+            first: self.first,
+            count: self.count,
+            payload: StatePayload::Neutral(a),
+        }
+    }
+
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
         if state.first != self.first || state.count != self.count {
             return Err(MicroError::Import(format!(
@@ -248,6 +308,18 @@ impl MicroModel for ConformationModel {
                     .iter()
                     .flat_map(|t| std::iter::repeat_n(sym_from_array(t), nm))
                     .collect();
+                Ok(())
+            }
+            StatePayload::Neutral(a) if a.len() == self.count => {
+                for (p, t) in a.iter().enumerate() {
+                    let split = self.law.split(&sym_from_array(t)).map_err(|why| {
+                        MicroError::Import(format!(
+                            "particle {}: {why} (neutral conformation {t:?})",
+                            self.first + p
+                        ))
+                    })?;
+                    self.a[p * nm..(p + 1) * nm].copy_from_slice(&split);
+                }
                 Ok(())
             }
             StatePayload::None => {

@@ -172,8 +172,51 @@ impl MicroModel for HookeanDumbbell {
             payload: StatePayload::Native(flat),
         }
     }
+    fn export_neutral(&self) -> ModelState {
+        let n = self.params.chains;
+        ModelState {
+            model: ModelKind::HookeanDumbbell,
+            first: self.first,
+            count: self.count,
+            payload: StatePayload::Neutral(
+                self.q
+                    .chunks(n)
+                    .map(|qs| sym_to_array(&Self::conformation(qs)))
+                    .collect(),
+            ),
+        }
+    }
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
+        if state.first != self.first || state.count != self.count {
+            return Err(MicroError::Import(format!(
+                "state holds particles {}..{}, model holds {}..{}",
+                state.first,
+                state.first + state.count,
+                self.first,
+                self.first + self.count
+            )));
+        }
+        let n = self.params.chains;
         match (&state.payload, state.model) {
+            // Equilibrium: the dumbbells drawn at construction.
+            (StatePayload::None, _) => Ok(()),
+            // The held (equilibrium) dumbbells mapped by M = A^{1/2} C^{-1/2}, C their
+            // conformation, so that the new conformation M C Mᵀ is exactly A.
+            (StatePayload::Neutral(a), _) if a.len() == self.count => {
+                for (p, (qs, t)) in self.q.chunks_mut(n).zip(a).enumerate() {
+                    let target = crate::math::sym_from_array(t);
+                    let root = crate::math::spd_power(&target, 0.5).ok_or_else(|| {
+                        MicroError::Import(format!(
+                            "conformation of particle {} is not positive definite",
+                            self.first + p
+                        ))
+                    })?;
+                    let m = crate::math::spd_power(&Self::conformation(qs), -0.5)
+                        .map_or(root, |c| root * c);
+                    qs.iter_mut().for_each(|x| *x = m * *x);
+                }
+                Ok(())
+            }
             (StatePayload::Native(bytes), ModelKind::HookeanDumbbell)
                 if state.count == self.count && bytes.len() == self.q.len() * 24 =>
             {

@@ -137,6 +137,28 @@ pub fn build_model(
     })
 }
 
+/// A model for particles `first .. first + count` holding `state`: a checkpoint's
+/// native state (continues bit for bit), a handover's neutral summary (a swap from
+/// another model), or `None` (equilibrium). A native slip-link state replaces the
+/// ensembles entirely, so no initial state is drawn or equilibrated for it first.
+pub fn restore_model(
+    params: &ModelParams,
+    first: usize,
+    count: usize,
+    seed: u64,
+    state: &crate::model::ModelState,
+) -> Result<Box<dyn MicroModel>, MicroError> {
+    use crate::model::StatePayload;
+    if let (ModelParams::SlipLink(p), StatePayload::Native(_), ModelKind::SlipLink) =
+        (params, &state.payload, state.model)
+    {
+        return slip_link::restore(p, first, count, seed, state);
+    }
+    let mut m = build_model(params, first, count, seed)?;
+    m.import_state(state)?;
+    Ok(m)
+}
+
 /// A positive, finite parameter check shared by the models.
 pub(crate) fn positive(key: &'static str, v: Real) -> Result<(), MicroError> {
     if v.is_finite() && v > 0.0 {

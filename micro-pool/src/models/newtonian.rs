@@ -111,6 +111,9 @@ impl MicroModel for Newtonian {
             payload: StatePayload::None,
         }
     }
+    fn export_neutral(&self) -> ModelState {
+        self.export_state()
+    }
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
         if state.count != self.count {
             return Err(MicroError::Import(format!(

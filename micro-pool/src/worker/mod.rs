@@ -20,7 +20,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 use protocol::{
     ControlKind, ControlMsg, Diagnostics, KappaWord, RejectReason, Role, RunId, RunInfo,
-    StepHeader, Stress, WorkerMsg, WorkerMsgKind, caps,
+    StatePlace, StepHeader, Stress, WorkerMsg, WorkerMsgKind, caps,
 };
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -406,7 +406,6 @@ impl Worker {
                 return Ok(Some(WorkerExit::Shutdown));
             }
             ControlKind::Checkpoint => self.on_checkpoint(msg)?,
-            ControlKind::Swap => self.on_swap(msg)?,
             ControlKind::Diagnostics => self.on_diagnostics(msg)?,
         }
         Ok(None)
@@ -430,10 +429,26 @@ impl Worker {
             )));
         }
         self.epoch = msg.epoch;
-        if msg.epoch != 0 {
-            self.params = read_params(&self.run_dir, &protocol::model_file_name(msg.epoch))?;
-        }
-        let model = crate::build_model(&self.params, first, count, msg.seed)?;
+        self.params = read_params(&self.run_dir, &protocol::model_file_name(msg.epoch))?;
+        let place = StatePlace::from_code(msg.place).ok_or_else(|| {
+            WorkerError::Protocol(format!("unknown state place {} in Assign", msg.place))
+        })?;
+        let model = match place {
+            StatePlace::Initial => crate::build_model(&self.params, first, count, msg.seed)?,
+            _ => {
+                let dir = protocol::state_dir(&self.run_dir, place, msg.step, msg.state_epoch);
+                let state = crate::handover::read_range(
+                    &dir,
+                    first,
+                    count,
+                    particles,
+                    msg.step,
+                    msg.state_epoch,
+                )
+                .map_err(|e| WorkerError::File(e.to_string()))?;
+                crate::restore_model(&self.params, first, count, msg.seed, &state)?
+            }
+        };
         let s = &self.services;
         let kappa_sub = s
             .kappa
@@ -532,6 +547,7 @@ impl Worker {
             }
             ipc::read_kappa(payload, dim, a.first, &mut a.kappa);
             drop(sample);
+            test_kill_hook(&self.run_dir, a.index, h.step);
             let t0 = Instant::now();
             let ctx = StepCtx {
                 step: h.step,
@@ -609,41 +625,59 @@ impl Worker {
     fn on_checkpoint(&mut self, msg: &ControlMsg) -> Result<(), WorkerError> {
         let dir = self.run_dir.clone();
         let a = self.assigned("checkpoint")?;
-        let state = a.model.export_state();
-        let path = protocol::checkpoint_path(&dir, msg.step, a.first as u64);
-        let bytes = bincode::serde::encode_to_vec(&state, bincode::config::standard())
-            .map_err(|e| WorkerError::File(format!("encode checkpoint: {e}")))?;
-        if let Some(parent) = path.parent() {
-            std::fs::create_dir_all(parent)
-                .map_err(|e| WorkerError::File(format!("{}: {e}", parent.display())))?;
-        }
-        std::fs::write(&path, bytes)
-            .map_err(|e| WorkerError::File(format!("{}: {e}", path.display())))?;
+        let place = StatePlace::from_code(msg.place)
+            .filter(|p| *p != StatePlace::Initial)
+            .ok_or_else(|| {
+                WorkerError::Protocol(format!("checkpoint to state place {}", msg.place))
+            })?;
+        let state = if msg.neutral == 1 {
+            a.model.export_neutral()
+        } else {
+            a.model.export_state()
+        };
+        let target =
+            protocol::partial_dir(&protocol::state_dir(&dir, place, msg.step, msg.state_epoch));
+        let written = crate::handover::write(&target, &state, msg.step, msg.state_epoch)
+            .map_err(|e| WorkerError::File(e.to_string()))?;
         let mut ack = self.msg(WorkerMsgKind::Ack);
         ack.acked = ControlKind::Checkpoint as u32;
         ack.step = msg.step;
+        ack.crc = written.crc;
+        ack.len = written.len;
         self.send(ack)
     }
+}
 
-    fn on_swap(&mut self, msg: &ControlMsg) -> Result<(), WorkerError> {
-        if msg.epoch != self.epoch + 1 {
-            return Err(WorkerError::Protocol(format!(
-                "swap to epoch {} from epoch {}",
-                msg.epoch, self.epoch
-            )));
+/// A test hook: `MSS_TEST_KILL_WORKER=INDEX:STEP` makes worker INDEX kill itself with
+/// SIGKILL just before it advances step STEP, once per run directory (a marker file
+/// `.test-kill-INDEX-STEP` remembers it); `INDEX:STEP:always` does it every time (a
+/// worker that crashes again after every restart). Used by the crash-recovery tests.
+fn test_kill_hook(run_dir: &Path, index: u32, step: u64) {
+    let Ok(spec) = std::env::var("MSS_TEST_KILL_WORKER") else {
+        return;
+    };
+    let mut it = spec.split(':');
+    let (Some(i), Some(s)) = (it.next(), it.next()) else {
+        return;
+    };
+    if i.parse() != Ok(index) || s.parse() != Ok(step) {
+        return;
+    }
+    let always = it.next() == Some("always");
+    let marker = run_dir.join(format!(".test-kill-{index}-{step}"));
+    if !always {
+        if marker.exists() {
+            return;
         }
-        let params = read_params(&self.run_dir, &protocol::model_file_name(msg.epoch))?;
-        let a = self.assigned("swap")?;
-        let state = a.model.export_state();
-        let mut model = crate::build_model(&params, a.first, a.count, a.seed)?;
-        model.import_state(&state)?;
-        a.model = model;
-        self.params = params;
-        self.epoch = msg.epoch;
-        let mut ack = self.msg(WorkerMsgKind::Ack);
-        ack.acked = ControlKind::Swap as u32;
-        ack.step = msg.step;
-        self.send(ack)
+        let _ = std::fs::write(&marker, b"");
+    }
+    eprintln!(
+        "micro-worker {}: test hook: SIGKILL at step {step}",
+        std::process::id()
+    );
+    // SAFETY: kill(2) on this very process; no memory is touched.
+    unsafe {
+        libc::kill(libc::getpid(), libc::SIGKILL);
     }
 }
 

@@ -1013,6 +1013,48 @@ impl Ensemble {
         self.rebase();
     }
 
+    /// The raw stress per chain (σe) the ensemble would have if every strand u were
+    /// replaced by s |u| B u/|B u| (B symmetric positive definite: an orientation map that
+    /// keeps strand lengths; s scales them), computed in f64 without changing anything.
+    pub fn oriented_stress(&self, b: &Mat3, s: Real) -> Mat3 {
+        let mut m = [0.0; 6];
+        let bb = arr9(b);
+        for c in 0..self.np {
+            let ns = (self.nl[c] as usize).saturating_sub(1);
+            for k in 0..ns {
+                let u = self.strand(c, k);
+                let len = norm(u);
+                let v = apply(&bb, u);
+                let vn = norm(v);
+                if vn > 0.0 {
+                    // (s|u| v̂)(s|u| v̂)ᵀ / (s|u|) = s |u| v vᵀ/|v|².
+                    add_moment(&mut m, v, vn * vn / (s * len), 1.0);
+                }
+            }
+        }
+        let mm = Mat3::new(m[0], m[3], m[4], m[3], m[1], m[5], m[4], m[5], m[2]);
+        mm / self.np as Real
+    }
+
+    /// Replaces every strand u by s |u| B u/|B u| (see [`Self::oriented_stress`]): the
+    /// orientation distribution changes, strand lengths scale by s, links, ends and
+    /// pairs stay. Used by the model-neutral import.
+    pub fn reorient(&mut self, b: &Mat3, s: Real) {
+        let (f, bb) = (self.f, arr9(b));
+        for c in 0..self.np {
+            let ns = (self.nl[c] as usize).saturating_sub(1);
+            for k in 0..ns {
+                let u = apply(&f, self.ref_strand(c, k));
+                let v = apply(&bb, u);
+                let vn = norm(v);
+                let w = if vn > 0.0 { s * norm(u) / vn } else { 0.0 };
+                self.put_ref(c, k, [v[0] * w, v[1] * w, v[2] * w]);
+            }
+        }
+        self.f = arr9(&Mat3::identity());
+        self.refresh();
+    }
+
     /// Applies F to every strand and resets F to I.
     fn rebase(&mut self) {
         let f = self.f;

@@ -60,7 +60,12 @@
 //!   equilibrated (several τd at κ = 0) before use.
 //! - **Model-neutral import**: `StatePayload::None` restarts from the initial state;
 //!   `StatePayload::Conformation(A)` deforms the ensemble the model holds (assumed in
-//!   equilibrium) affinely by F = A^{1/2}, so that its W becomes A W_eq.
+//!   equilibrium) affinely by F = A^{1/2}, so that its W becomes A W_eq;
+//!   `StatePayload::Neutral(A)` (a swap from another model) reorients and stretches the
+//!   held equilibrium chains so that their stress-conformation is A: see [`neutral`].
+//! - **Native state** (checkpoints): per particle its ensemble (bincode) and its
+//!   hooking-rate report mark, framed so that a range can be cut out or joined without
+//!   decoding ([`native_slice`], [`native_concat`]): importing it continues bit for bit.
 
 //!
 //! # Speed (issue 4, item 6)
@@ -88,6 +93,7 @@
 
 pub mod doi_takimoto;
 pub mod equilibration;
+pub mod neutral;
 
 use crate::math::{Mat3, Real, deformation_step};
 use crate::model::{
@@ -306,7 +312,7 @@ pub fn build(
 }
 
 /// Report marks for the "since the previous report" hooking rate.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Mark {
     hooks: u64,
     time: Real,
@@ -322,7 +328,120 @@ pub struct SlipLink {
     marks: Mutex<Vec<Mark>>,
 }
 
-const MAGIC: &[u8; 8] = b"MSSSL001";
+/// Native state: `MSSSL002`, chains per particle (u64), particles (u64), then per
+/// particle a frame: its length (u64), the bincode of its ensemble, its report mark
+/// (hooks u64, time f64).
+const MAGIC: &[u8; 8] = b"MSSSL002";
+const HEAD: usize = 24;
+
+fn import_err(msg: impl Into<String>) -> MicroError {
+    MicroError::Import(msg.into())
+}
+
+/// The chains per particle and the per-particle frames of a native state.
+fn frames(bytes: &[u8]) -> Result<(usize, Vec<&[u8]>), MicroError> {
+    if bytes.len() < HEAD || &bytes[..8] != MAGIC {
+        return Err(import_err(
+            "not a slip-link state of this version (bad magic)",
+        ));
+    }
+    let word = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().expect("8 bytes"));
+    let (np, count) = (word(8) as usize, word(16) as usize);
+    let mut out = Vec::with_capacity(count.min(1 << 20));
+    let mut at = HEAD;
+    for p in 0..count {
+        if at + 8 > bytes.len() {
+            return Err(import_err(format!(
+                "slip-link state truncated at particle {p}"
+            )));
+        }
+        let len = word(at) as usize;
+        let end = at
+            .checked_add(8 + len)
+            .filter(|e| *e <= bytes.len())
+            .ok_or_else(|| import_err(format!("slip-link state truncated at particle {p}")))?;
+        out.push(&bytes[at..end]);
+        at = end;
+    }
+    if at != bytes.len() {
+        return Err(import_err("slip-link state has trailing bytes"));
+    }
+    Ok((np, out))
+}
+
+fn assemble(np: usize, frames: &[&[u8]]) -> Vec<u8> {
+    let total: usize = frames.iter().map(|f| f.len()).sum();
+    let mut out = Vec::with_capacity(HEAD + total);
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&(np as u64).to_le_bytes());
+    out.extend_from_slice(&(frames.len() as u64).to_le_bytes());
+    for f in frames {
+        out.extend_from_slice(f);
+    }
+    out
+}
+
+/// Particles `from .. from + n` (relative to the state's first) of a native slip-link
+/// state, without decoding the ensembles.
+pub fn native_slice(bytes: &[u8], from: usize, n: usize) -> Result<Vec<u8>, MicroError> {
+    let (np, f) = frames(bytes)?;
+    let part = f
+        .get(from..from + n)
+        .ok_or_else(|| import_err(format!("particles {from}..{} of {}", from + n, f.len())))?;
+    Ok(assemble(np, part))
+}
+
+/// Consecutive native slip-link states joined into one.
+pub fn native_concat(parts: &[&[u8]]) -> Result<Vec<u8>, MicroError> {
+    let mut np = None;
+    let mut all = Vec::new();
+    for p in parts {
+        let (n, f) = frames(p)?;
+        if np.is_some_and(|m| m != n) {
+            return Err(import_err(format!(
+                "slip-link states with {} and {n} chains per particle",
+                np.unwrap_or(0)
+            )));
+        }
+        np = Some(n);
+        all.extend(f);
+    }
+    Ok(assemble(np.unwrap_or(0), &all))
+}
+
+/// A slip-link model for particles `first .. first + count` holding a native `state`,
+/// built without drawing (or equilibrating) an initial state first.
+pub fn restore(
+    p: &SlipLinkParams,
+    first: usize,
+    count: usize,
+    seed: u64,
+    state: &ModelState,
+) -> Result<Box<dyn MicroModel>, MicroError> {
+    p.validate()?;
+    if state.first != first || state.count != count {
+        return Err(import_err(format!(
+            "state holds particles {}..{}, model holds {first}..{}",
+            state.first,
+            state.first + state.count,
+            first + count
+        )));
+    }
+    let mut m = SlipLink::new_empty(p.clone(), first, seed);
+    let StatePayload::Native(bytes) = &state.payload else {
+        return Err(import_err("restore needs a native slip-link state"));
+    };
+    let (ens, marks) = m.decode(bytes)?;
+    if ens.len() != count {
+        return Err(import_err(format!(
+            "state holds {} ensembles for {count} particles",
+            ens.len()
+        )));
+    }
+    m.ens = ens;
+    *m.marks.lock().expect("marks lock") = marks;
+    Ok(Box::new(m))
+}
 
 impl SlipLink {
     /// The initial state for particles `first .. first + count`, each drawn from its own
@@ -410,31 +529,63 @@ impl SlipLink {
     }
 
     fn encode(&self) -> Vec<u8> {
-        let mut out = MAGIC.to_vec();
-        let body = bincode::serde::encode_to_vec(&self.ens, bincode::config::standard())
-            .expect("ensembles encode");
-        out.extend_from_slice(&(self.params.chains as u64).to_le_bytes());
-        out.extend_from_slice(&body);
-        out
+        let marks = self.marks.lock().expect("marks lock").clone();
+        let frames: Vec<Vec<u8>> = self
+            .ens
+            .par_iter()
+            .zip(marks.par_iter())
+            .map(|(e, m)| {
+                let body = bincode::serde::encode_to_vec(e, bincode::config::standard())
+                    .expect("ensembles encode");
+                let mut f = Vec::with_capacity(body.len() + 24);
+                f.extend_from_slice(&(body.len() as u64 + 16).to_le_bytes());
+                f.extend_from_slice(&body);
+                f.extend_from_slice(&m.hooks.to_le_bytes());
+                f.extend_from_slice(&m.time.to_le_bytes());
+                f
+            })
+            .collect();
+        let refs: Vec<&[u8]> = frames.iter().map(|f| f.as_slice()).collect();
+        assemble(self.params.chains, &refs)
     }
 
-    fn decode(&self, bytes: &[u8]) -> Result<Vec<Ensemble>, MicroError> {
-        if bytes.len() < 16 || &bytes[..8] != MAGIC {
-            return Err(MicroError::Import(
-                "not a slip-link state (bad magic)".into(),
-            ));
-        }
-        let np = u64::from_le_bytes(bytes[8..16].try_into().expect("8 bytes")) as usize;
+    fn decode(&self, bytes: &[u8]) -> Result<(Vec<Ensemble>, Vec<Mark>), MicroError> {
+        let (np, frames) = frames(bytes)?;
         if np != self.params.chains {
             return Err(MicroError::Import(format!(
                 "state has {np} chains per particle, model {}",
                 self.params.chains
             )));
         }
-        let (ens, _): (Vec<Ensemble>, usize) =
-            bincode::serde::decode_from_slice(&bytes[16..], bincode::config::standard())
-                .map_err(|e| MicroError::Import(format!("slip-link state: {e}")))?;
-        Ok(ens)
+        let first = self.first;
+        frames
+            .par_iter()
+            .enumerate()
+            .map(|(i, f)| {
+                let bad = |what: String| import_err(format!("particle {}: {what}", first + i));
+                let body = &f[8..];
+                if body.len() < 16 {
+                    return Err(bad("frame too short".into()));
+                }
+                let (ens, mark) = body.split_at(body.len() - 16);
+                let (e, used): (Ensemble, usize) =
+                    bincode::serde::decode_from_slice(ens, bincode::config::standard())
+                        .map_err(|e| bad(format!("slip-link state: {e}")))?;
+                if used != ens.len() {
+                    return Err(bad("slip-link state has trailing bytes".into()));
+                }
+                if e.chains() != np {
+                    return Err(bad(format!("ensemble of {} chains", e.chains())));
+                }
+                e.check().map_err(bad)?;
+                let mark = Mark {
+                    hooks: u64::from_le_bytes(mark[..8].try_into().expect("8 bytes")),
+                    time: Real::from_le_bytes(mark[8..].try_into().expect("8 bytes")),
+                };
+                Ok((e, mark))
+            })
+            .collect::<Result<Vec<_>, _>>()
+            .map(|v| v.into_iter().unzip())
     }
 }
 
@@ -542,6 +693,20 @@ impl MicroModel for SlipLink {
         }
     }
 
+    fn export_neutral(&self) -> ModelState {
+        ModelState {
+            model: ModelKind::SlipLink,
+            first: self.first,
+            count: self.ens.len(),
+            payload: StatePayload::Neutral(
+                self.ens
+                    .par_iter()
+                    .map(|e| crate::math::sym_to_array(&neutral::conformation(e, &self.consts)))
+                    .collect(),
+            ),
+        }
+    }
+
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
         if state.first != self.first || state.count != self.ens.len() {
             return Err(MicroError::Import(format!(
@@ -552,9 +717,10 @@ impl MicroModel for SlipLink {
                 self.first + self.ens.len()
             )));
         }
+        let mut marks = None;
         match (&state.payload, state.model) {
             (StatePayload::Native(bytes), ModelKind::SlipLink) => {
-                let ens = self.decode(bytes)?;
+                let (ens, m) = self.decode(bytes)?;
                 if ens.len() != self.ens.len() {
                     return Err(MicroError::Import(format!(
                         "state holds {} ensembles for {} particles",
@@ -562,12 +728,8 @@ impl MicroModel for SlipLink {
                         state.count
                     )));
                 }
-                for (i, e) in ens.iter().enumerate() {
-                    e.check().map_err(|m| {
-                        MicroError::Import(format!("particle {}: {m}", self.first + i))
-                    })?;
-                }
                 self.ens = ens;
+                marks = Some(m);
             }
             (StatePayload::None, _) => {
                 self.ens = Self::initial(&self.params, self.first, self.ens.len(), self.seed);
@@ -588,6 +750,18 @@ impl MicroModel for SlipLink {
                     e.deform(&sq);
                 }
             }
+            (StatePayload::Neutral(a), _) if a.len() == self.ens.len() => {
+                let (first, k) = (self.first, self.consts);
+                self.ens
+                    .par_iter_mut()
+                    .zip(a.par_iter())
+                    .enumerate()
+                    .try_for_each(|(i, (e, t))| {
+                        neutral::impose(e, &crate::math::sym_from_array(t), &k)
+                            .map(|_| ())
+                            .map_err(|m| MicroError::Import(format!("particle {}: {m}", first + i)))
+                    })?;
+            }
             _ => {
                 return Err(MicroError::Import(format!(
                     "slip-link cannot start from a {} state of this shape",
@@ -595,14 +769,15 @@ impl MicroModel for SlipLink {
                 )));
             }
         }
-        *self.marks.lock().expect("marks lock") = self
-            .ens
-            .iter()
-            .map(|e| Mark {
-                hooks: e.counters().hooks_survived,
-                time: e.counters().time,
-            })
-            .collect();
+        *self.marks.lock().expect("marks lock") = marks.unwrap_or_else(|| {
+            self.ens
+                .iter()
+                .map(|e| Mark {
+                    hooks: e.counters().hooks_survived,
+                    time: e.counters().time,
+                })
+                .collect()
+        });
         Ok(())
     }
 }
