@@ -149,13 +149,15 @@ pub fn mean_se(x: &[Real]) -> (Real, Real) {
 
 type Line = (Real, Vec<Vec2>, Vec<Vec<[Real; NF]>>);
 
+#[derive(serde::Serialize, serde::Deserialize)]
 struct Probe {
     centre: Vec2,
     /// Per sample: box mean of FIELDS and n(s), and the particle count.
     samples: Vec<([Real; NF], [Real; NS_BINS], usize)>,
 }
 
-/// Accumulates samples over the averaging window.
+/// Accumulates samples over the averaging window (a checkpoint carries it whole).
+#[derive(serde::Serialize, serde::Deserialize)]
 pub struct Analysis {
     window: (Real, Real),
     interval: Real,
@@ -171,6 +173,7 @@ pub struct Analysis {
     pub flow: Vec<Real>,
 }
 
+#[derive(serde::Serialize, serde::Deserialize)]
 struct Grid {
     x0: Vec2,
     nx: usize,

@@ -74,6 +74,111 @@ pub struct RawConfig {
     /// Analysis against analytic solutions.
     #[serde(default)]
     pub analysis: AnalysisConfig,
+    /// How often the run writes checkpoints.
+    #[serde(default)]
+    pub checkpoint: CheckpointConfig,
+    /// What the run does when a micro worker dies.
+    #[serde(default)]
+    pub faults: FaultsConfig,
+    /// Scheduled model swaps (`[[swap]]` tables), in time order.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub swap: Vec<SwapConfig>,
+}
+
+/// The `[checkpoint]` table.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct CheckpointConfig {
+    /// A checkpoint every this many steps (none by default).
+    pub every_steps: Option<u64>,
+    /// A checkpoint after this many minutes of wall time since the last one (0: off).
+    pub every_minutes: Real,
+}
+
+impl Default for CheckpointConfig {
+    fn default() -> Self {
+        CheckpointConfig {
+            every_steps: None,
+            every_minutes: 10.0,
+        }
+    }
+}
+
+/// What to do when a worker process dies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OnWorkerDeath {
+    /// Start fresh workers, roll back to the last checkpoint and continue.
+    Recover,
+    /// Stop the run with an error naming the worker and the step.
+    Fail,
+}
+
+/// The `[faults]` table.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct FaultsConfig {
+    /// `recover` or `fail`.
+    pub on_worker_death: OnWorkerDeath,
+    /// Recoveries in a row (without a new checkpoint in between) before the run gives up.
+    pub max_recoveries: u32,
+    /// Wait before the first restart (s); doubled for every further one in a row.
+    pub backoff: Real,
+}
+
+impl Default for FaultsConfig {
+    fn default() -> Self {
+        FaultsConfig {
+            on_worker_death: OnWorkerDeath::Recover,
+            max_recoveries: 3,
+            backoff: 1.0,
+        }
+    }
+}
+
+/// One `[[swap]]` table: at time `at` the micro model becomes `model`, whose parameters
+/// are the table's other keys (as in `[model]`).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub struct SwapConfig {
+    /// Time of the swap (τe).
+    pub at: Real,
+    /// Name of the new model.
+    pub model: String,
+    /// Its parameters.
+    #[serde(flatten)]
+    pub params: toml::Table,
+}
+
+/// A validated scheduled swap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScheduledSwap {
+    /// Time (τe).
+    pub at: Real,
+    /// The new model.
+    pub model: ModelParams,
+}
+
+/// The parameters of model `name` from the keys of `table` (as in `[model]`, without
+/// `name`). Without keys, `rolie-poly` means the Rolie-Poly fit to the slip-link melt
+/// (micro-pool/data/rheo/rp/rp_fit.json); other models need their required keys.
+pub fn model_from_table(name: &str, table: &toml::Table) -> Result<ModelParams, String> {
+    let kind = micro_pool::ModelKind::from_name(name)?;
+    if table.is_empty() && kind == micro_pool::ModelKind::RoliePoly {
+        return Ok(micro_pool::rheo::rp_fit::slip_link_fit());
+    }
+    let mut t = table.clone();
+    if let Some(n) = t.remove("name")
+        && n.as_str() != Some(name)
+    {
+        return Err(format!("`name` = {n} contradicts the model `{name}`"));
+    }
+    t.insert("name".into(), toml::Value::String(name.into()));
+    let p: ModelParams = toml::Value::Table(t)
+        .try_into()
+        .map_err(|e: toml::de::Error| e.to_string().trim_end().to_string())?;
+    p.validate().map_err(|e| e.to_string())?;
+    Ok(p)
 }
 
 fn default_seed() -> u64 {
@@ -306,6 +411,8 @@ pub struct Config {
     pub limits: StepLimits,
     /// The time step in use.
     pub dt: Real,
+    /// The scheduled swaps, validated, in time order.
+    pub swaps: Vec<ScheduledSwap>,
 }
 
 /// Explicit time-step limits (SPEC §2.1), in τe.
@@ -583,6 +690,61 @@ impl Config {
                 ));
             }
         }
+        if let Some(k) = raw.checkpoint.every_steps
+            && k == 0
+        {
+            return Err(range(
+                "checkpoint.every-steps",
+                "0".into(),
+                "must be ≥ 1 (leave it out for no step-based checkpoints)",
+            ));
+        }
+        let m = raw.checkpoint.every_minutes;
+        if !(m.is_finite() && m >= 0.0) {
+            return Err(range(
+                "checkpoint.every-minutes",
+                format!("{m}"),
+                "must be a finite number ≥ 0 (0: no time-based checkpoints)",
+            ));
+        }
+        let f = &raw.faults;
+        if !(1..=100).contains(&f.max_recoveries) {
+            return Err(range(
+                "faults.max-recoveries",
+                f.max_recoveries.to_string(),
+                "must lie in [1, 100]",
+            ));
+        }
+        if !(f.backoff.is_finite() && (0.0..=600.0).contains(&f.backoff)) {
+            return Err(range(
+                "faults.backoff",
+                format!("{}", f.backoff),
+                "must lie in [0, 600] seconds",
+            ));
+        }
+        let mut swaps: Vec<ScheduledSwap> = Vec::new();
+        for (i, sw) in raw.swap.iter().enumerate() {
+            if !(sw.at.is_finite() && sw.at >= 0.0 && sw.at < t.end) {
+                return Err(range(
+                    &format!("swap[{i}].at"),
+                    format!("{}", sw.at),
+                    "must lie in [0, time.end)",
+                ));
+            }
+            if let Some(prev) = swaps.last()
+                && sw.at <= prev.at
+            {
+                return Err(range(
+                    &format!("swap[{i}].at"),
+                    format!("{}", sw.at),
+                    "swaps must be in increasing time order",
+                ));
+            }
+            let model = model_from_table(&sw.model, &sw.params).map_err(|why| {
+                range(&format!("swap[{i}]"), format!("model `{}`", sw.model), &why)
+            })?;
+            swaps.push(ScheduledSwap { at: sw.at, model });
+        }
         match raw.analysis.analytic {
             AnalyticCase::None => {}
             AnalyticCase::PoiseuilleStartup => {
@@ -627,6 +789,7 @@ impl Config {
             h,
             limits,
             dt,
+            swaps,
         })
     }
 

@@ -3,9 +3,10 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use macro_solver::config::Config;
-use macro_solver::run::{RunOptions, run};
+use macro_solver::run::{Interrupted, ResumeOptions, RunOptions, run};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(
@@ -77,6 +78,51 @@ enum Command {
         /// The run directory (holds run.json).
         run_dir: PathBuf,
     },
+    /// Continue a stopped or killed run from its last checkpoint.
+    Resume {
+        /// The run directory.
+        run_dir: PathBuf,
+        /// Plain log lines instead of a progress bar.
+        #[arg(long)]
+        no_progress: bool,
+        /// Micro workers to spawn from now on (0: in-process; default: as the run had).
+        #[arg(long, value_name = "N")]
+        workers: Option<usize>,
+        /// Wait for K hand-started workers instead.
+        #[arg(long, value_name = "K", conflicts_with = "workers")]
+        external_workers: Option<usize>,
+    },
+    /// Step, time, ETA, workers, model and epoch, last checkpoint of a run.
+    Status {
+        /// The run directory.
+        run_dir: PathBuf,
+    },
+    /// Swap the micro model of a running run (at its next step boundary).
+    Swap {
+        /// The run directory.
+        run_dir: PathBuf,
+        /// The new model: newtonian, oldroyd-b, ucm, rolie-poly, rolie-poly-nonstretch,
+        /// hookean-dumbbell, slip-link.
+        #[arg(long)]
+        model: String,
+        /// Its parameters: a TOML file with the keys of a config's [model] table
+        /// (without them rolie-poly is the fit to the slip-link melt).
+        #[arg(long, value_name = "FILE")]
+        params: Option<PathBuf>,
+        /// Seconds to wait for the run to answer.
+        #[arg(long, default_value_t = 600.0)]
+        timeout: f64,
+    },
+    /// Resize the worker pool of a running run (0: the model moves into the macro).
+    Workers {
+        /// The run directory.
+        run_dir: PathBuf,
+        /// The new number of workers.
+        count: usize,
+        /// Seconds to wait for the run to answer.
+        #[arg(long, default_value_t = 600.0)]
+        timeout: f64,
+    },
 }
 
 fn load(config: Option<&PathBuf>) -> anyhow::Result<Config> {
@@ -97,8 +143,7 @@ fn main_inner() -> anyhow::Result<()> {
             external_workers,
         } => {
             let cfg = load(config.as_ref())?;
-            let mut opts = RunOptions::for_config(&cfg);
-            opts.backend = macro_solver::run::Backend::from_flags(
+            let mut opts = RunOptions::for_config(&cfg).with_flags(
                 workers,
                 external_workers,
                 cfg.raw.model.kind(),
@@ -107,6 +152,7 @@ fn main_inner() -> anyhow::Result<()> {
                 opts.out = o;
             }
             opts.progress = opts.progress && !no_progress;
+            macro_solver::signals::install();
             let s = run(&cfg, &opts)
                 .with_context(|| format!("run directory {}", opts.out.display()))?;
             println!("{}", macro_solver::report::one_screen(&s, &opts.out));
@@ -141,8 +187,66 @@ fn main_inner() -> anyhow::Result<()> {
             std::process::exit(micro_pool::worker::exit_code(&r));
         }
         Command::Services { run_dir } => print!("{}", macro_solver::services::report(&run_dir)?),
+        Command::Resume {
+            run_dir,
+            no_progress,
+            workers,
+            external_workers,
+        } => {
+            let opts = ResumeOptions {
+                progress: std::io::IsTerminal::is_terminal(&std::io::stderr()) && !no_progress,
+                workers,
+                external_workers,
+            };
+            macro_solver::signals::install();
+            let s = macro_solver::run::resume(&run_dir, &opts)
+                .with_context(|| format!("run directory {}", run_dir.display()))?;
+            println!("{}", macro_solver::report::one_screen(&s, &run_dir));
+        }
+        Command::Status { run_dir } => print!("{}", macro_solver::status::report(&run_dir)?),
+        Command::Swap {
+            run_dir,
+            model,
+            params,
+            timeout,
+        } => {
+            let r = macro_solver::control::swap(
+                &run_dir,
+                &model,
+                params.as_deref(),
+                Duration::from_secs_f64(timeout.max(0.0)),
+            )?;
+            reply(r)?;
+        }
+        Command::Workers {
+            run_dir,
+            count,
+            timeout,
+        } => {
+            let r = macro_solver::control::workers(
+                &run_dir,
+                count,
+                Duration::from_secs_f64(timeout.max(0.0)),
+            )?;
+            reply(r)?;
+        }
     }
     Ok(())
+}
+
+fn reply(r: protocol::CommandReply) -> anyhow::Result<()> {
+    if r.accepted == 1 {
+        println!(
+            "{} (step {}, epoch {}, {} workers)",
+            r.text(),
+            r.step,
+            r.epoch,
+            r.workers
+        );
+        Ok(())
+    } else {
+        anyhow::bail!("the run refused the command: {}", r.text())
+    }
 }
 
 fn main() -> ExitCode {
@@ -150,7 +254,10 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            match e.downcast_ref::<Interrupted>() {
+                Some(i) => ExitCode::from((128 + i.signal).clamp(0, 255) as u8),
+                None => ExitCode::FAILURE,
+            }
         }
     }
 }

@@ -108,7 +108,7 @@ pub struct Services {
 
 /// Spare ports and nodes beyond the run's workers: a surplus hand-started worker can
 /// still register and be told the run is full, instead of failing to open a service.
-const SPARE: usize = 2;
+pub const SPARE: usize = 2;
 
 impl Services {
     /// Create or open the services of run `run` sized for `workers` workers.

@@ -325,3 +325,81 @@ pub fn summary(dir: &Path) -> serde_json::Value {
     let text = std::fs::read_to_string(dir.join("summary.json")).expect("summary.json");
     serde_json::from_str(&text).expect("summary.json parses")
 }
+
+/// The output files a run's results are compared by: CSV and VTK (wall times, logs,
+/// summaries and run ids legitimately differ between runs).
+pub fn compared_outputs(dir: &Path) -> Vec<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let n = p.file_name().unwrap().to_string_lossy();
+            p.is_file()
+                && (n.ends_with(".csv")
+                    || n.ends_with(".vtu")
+                    || n.ends_with(".pvd")
+                    || n.ends_with(".vtp"))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// Assert that two run directories hold byte-identical CSV and VTK outputs.
+pub fn assert_same_outputs(a: &Path, b: &Path, what: &str) {
+    let (fa, fb) = (compared_outputs(a), compared_outputs(b));
+    assert!(
+        fa.iter().any(|p| p.extension().unwrap() == "csv"),
+        "no CSV in {}",
+        a.display()
+    );
+    assert!(
+        fa.iter().any(|p| p.extension().unwrap() == "vtu"),
+        "no VTK in {}",
+        a.display()
+    );
+    let names = |v: &[PathBuf]| {
+        v.iter()
+            .map(|p| p.file_name().unwrap().to_owned())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(names(&fa), names(&fb), "{what}: different output files");
+    for (x, y) in fa.iter().zip(&fb) {
+        assert!(
+            std::fs::read(x).unwrap() == std::fs::read(y).unwrap(),
+            "{what}: {} differs",
+            x.file_name().unwrap().to_string_lossy()
+        );
+    }
+}
+
+/// Wait (watchdog-bound) until `file` contains `needle`; returns its text. Fails early
+/// if `child` ends first.
+pub fn wait_for_text(file: &Path, needle: &str, child: &mut Child) -> String {
+    let start = Instant::now();
+    loop {
+        let text = std::fs::read_to_string(file).unwrap_or_default();
+        if text.contains(needle) {
+            return text;
+        }
+        if let Some(s) = child.try_wait().expect("waitpid") {
+            panic!(
+                "the process ended ({s}) before {} showed `{needle}`:\n{text}",
+                file.display()
+            );
+        }
+        assert!(
+            start.elapsed() < WATCHDOG,
+            "watchdog: {} never showed `{needle}`",
+            file.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Send a signal to a process.
+pub fn signal(pid: u32, sig: i32) {
+    // SAFETY: kill(2) with a pid this test started; no memory is touched.
+    let r = unsafe { libc::kill(pid as libc::pid_t, sig) };
+    assert_eq!(r, 0, "kill -{sig} {pid} failed");
+}

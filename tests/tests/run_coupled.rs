@@ -6,51 +6,6 @@ use mss_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
-/// Files that legitimately differ between runs: wall times, logs, the run's ids.
-fn compared(dir: &Path) -> Vec<PathBuf> {
-    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
-        .unwrap()
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            let n = p.file_name().unwrap().to_string_lossy();
-            p.is_file()
-                && (n.ends_with(".csv")
-                    || n.ends_with(".vtu")
-                    || n.ends_with(".pvd")
-                    || n.ends_with(".vtp"))
-        })
-        .collect();
-    v.sort();
-    v
-}
-
-fn assert_same_outputs(a: &Path, b: &Path, what: &str) {
-    let (fa, fb) = (compared(a), compared(b));
-    assert!(
-        fa.iter().any(|p| p.extension().unwrap() == "csv"),
-        "no CSV in {}",
-        a.display()
-    );
-    assert!(
-        fa.iter().any(|p| p.extension().unwrap() == "vtu"),
-        "no VTK in {}",
-        a.display()
-    );
-    let names = |v: &[PathBuf]| {
-        v.iter()
-            .map(|p| p.file_name().unwrap().to_owned())
-            .collect::<Vec<_>>()
-    };
-    assert_eq!(names(&fa), names(&fb), "{what}: different output files");
-    for (x, y) in fa.iter().zip(&fb) {
-        assert!(
-            std::fs::read(x).unwrap() == std::fs::read(y).unwrap(),
-            "{what}: {} differs",
-            x.display()
-        );
-    }
-}
-
 fn run(prefix: &str, config: &Path, out: &Path, extra: &[&str]) -> String {
     let mut cmd = mss_cmd(prefix);
     cmd.arg("run")

@@ -99,6 +99,51 @@ impl PoolOptions {
     }
 }
 
+/// The most workers one run takes.
+pub const MAX_WORKERS: usize = 256;
+
+/// Shared memory the services of a pool take (bytes), from their QoS: κ is one segment
+/// of `particles` × 9 f64 holding 2 × workers + 1 samples (each subscriber buffers one
+/// and borrows one, plus the loan); σ(p) and diagnostics are a segment per worker of 3
+/// samples of its range.
+pub fn shared_memory_bytes(particles: usize, workers: usize) -> u64 {
+    let p = particles as u64;
+    let kappa = p * 72 * (2 * workers as u64 + 1);
+    let sigma = 3 * p * std::mem::size_of::<Stress>() as u64;
+    let diag = 3 * p * std::mem::size_of::<Diagnostics>() as u64;
+    kappa + sigma + diag
+}
+
+/// Refuse a pool whose segments would not fit into the free space of /dev/shm: the
+/// segments are created sparse, so an oversized one would fail only later, when a write
+/// touches a page that cannot be backed (SIGBUS), with no message.
+fn check_shared_memory(particles: usize, workers: usize) -> Result<(), CouplingError> {
+    let need = shared_memory_bytes(particles, workers);
+    let Some(free) = shm_free() else {
+        return Ok(());
+    };
+    if need > free {
+        return Err(err(format!(
+            "shared memory cannot be allocated: {particles} particles with {workers} workers need {:.1} MB of segments (κ {:.1} MB holding 2 × workers + 1 slices of {particles} × 72 B), /dev/shm has {:.1} MB free; use fewer workers or particles, or a larger /dev/shm",
+            need as f64 / 1e6,
+            (particles as f64 * 72.0 * (2 * workers + 1) as f64) / 1e6,
+            free as f64 / 1e6
+        )));
+    }
+    Ok(())
+}
+
+/// Free bytes of /dev/shm (where iceoryx2 keeps its segments on Linux), if known.
+fn shm_free() -> Option<u64> {
+    let path = std::ffi::CString::new("/dev/shm").ok()?;
+    // SAFETY: statvfs fills the zeroed struct for a NUL-terminated path.
+    unsafe {
+        let mut st: libc::statvfs = std::mem::zeroed();
+        (libc::statvfs(path.as_ptr(), &mut st) == 0)
+            .then(|| st.f_bavail as u64 * st.f_frsize as u64)
+    }
+}
+
 /// The number of workers that suits this machine: one per core (the macro's own SPH
 /// step and the workers' micro step alternate, so they do not compete for cores).
 pub fn default_worker_count() -> usize {
@@ -264,7 +309,13 @@ impl IceoryxPool {
                 "the iceoryx2 pool needs at least one worker (use the in-process backend for 0)",
             ));
         }
+        if requested > MAX_WORKERS {
+            return Err(err(format!(
+                "{requested} workers: a run takes at most {MAX_WORKERS} (one per core is the useful most; every service is sized for its workers)"
+            )));
+        }
         let w = requested.min(particles);
+        check_shared_memory(particles, w)?;
         let run_dir = opts.run_dir.clone();
         std::fs::create_dir_all(&run_dir).map_err(|e| {
             err(format!(

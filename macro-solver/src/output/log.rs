@@ -25,6 +25,21 @@ impl Log {
         })
     }
 
+    /// Open RUN_DIR/run.log for appending (a resumed run goes on in the same log).
+    pub fn append(dir: &Path, echo: bool) -> anyhow::Result<Log> {
+        let path = dir.join("run.log");
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&path)
+            .map_err(|e| anyhow::anyhow!("{}: cannot open: {e}", path.display()))?;
+        Ok(Log {
+            file,
+            start: Instant::now(),
+            echo,
+        })
+    }
+
     /// Write a line.
     pub fn line(&mut self, msg: &str) {
         let line = format!("[{:9.2}s] {msg}", self.start.elapsed().as_secs_f64());

@@ -81,7 +81,7 @@ pub fn write(
 }
 
 /// One sample of a line along x (SPH-interpolated at the point).
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Copy, Default, serde::Serialize, serde::Deserialize)]
 pub struct LineBin {
     /// Bin centre.
     pub x: Real,

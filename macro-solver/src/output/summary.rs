@@ -111,6 +111,10 @@ pub struct Summary {
     pub centreline_asymmetry: Real,
     /// Velocity overshoot (start-up flows with one).
     pub overshoot: Option<Overshoot>,
+    /// The model epochs (one without swaps): epoch, first step, its time, model.
+    pub epochs: Vec<crate::run::EpochRecord>,
+    /// Worker crashes the run recovered from (in its last session).
+    pub recoveries: u32,
     /// Provenance.
     pub provenance: Provenance,
 }

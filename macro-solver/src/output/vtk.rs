@@ -79,6 +79,21 @@ impl Series {
         }
     }
 
+    /// A series that goes on after `entries` (times and file names) written before,
+    /// e.g. by the run a checkpoint was taken from.
+    pub fn resume(dir: &Path, stem: &str, entries: Vec<(Real, String)>) -> Self {
+        Series {
+            dir: dir.to_path_buf(),
+            stem: stem.to_string(),
+            entries,
+        }
+    }
+
+    /// The times and file names written so far.
+    pub fn entries(&self) -> &[(Real, String)] {
+        &self.entries
+    }
+
     /// Add one time.
     pub fn write(&mut self, time: Real, points: &[Vec2], fields: Vec<Field>) -> anyhow::Result<()> {
         let file = format!("{}_{:05}.vtu", self.stem, self.entries.len());

@@ -187,9 +187,24 @@ impl Worker {
             ),
             &config,
         )?;
+        // The services are sized for the run's workers and two spares (a surplus worker
+        // can still register and be told the run is full); past that there is no port.
+        let full = |e: IpcError| -> WorkerError {
+            let text = e.to_string();
+            if text.contains("Exceeds") {
+                attach_err(format!(
+                    "run {run} has no room for another worker: its services take its {} workers and {} spares ({text})",
+                    info.workers,
+                    crate::ipc::SPARE
+                ))
+            } else {
+                e.into()
+            }
+        };
         let services = loop {
             match Services::new(&node, run, info.workers as usize, Mode::Open) {
                 Ok(s) => break s,
+                Err(e) if e.to_string().contains("Exceeds") => return Err(full(e)),
                 Err(_) if Instant::now() < deadline => {
                     std::thread::sleep(Duration::from_millis(100))
                 }
@@ -204,23 +219,27 @@ impl Worker {
             .control
             .subscriber_builder()
             .create()
-            .map_err(iox("control subscriber"))?;
+            .map_err(iox("control subscriber"))
+            .map_err(full)?;
         let msg_pub = services
             .worker_msg
             .publisher_builder()
             .create()
-            .map_err(iox("worker-msg publisher"))?;
+            .map_err(iox("worker-msg publisher"))
+            .map_err(full)?;
         let wake_listener = services
             .wake_workers
             .listener_builder()
             .create()
-            .map_err(iox("wake listener"))?;
+            .map_err(iox("wake listener"))
+            .map_err(full)?;
         let wake_macro = services
             .wake_macro
             .notifier_builder()
             .default_event_id(ipc::EVENT_DATA)
             .create()
-            .map_err(iox("wake notifier"))?;
+            .map_err(iox("wake notifier"))
+            .map_err(full)?;
         Ok(Worker {
             run_dir: dir.clone(),
             run,
