@@ -42,9 +42,15 @@ pub fn slice(state: &ModelState, first: usize, count: usize) -> Result<ModelStat
             let k = per(a.len(), "conformation state")?;
             StatePayload::Conformation(a[from * k..(from + count) * k].to_vec())
         }
-        StatePayload::Neutral(a) => {
+        StatePayload::Neutral {
+            modulus,
+            conformation: a,
+        } => {
             let k = per(a.len(), "neutral state")?;
-            StatePayload::Neutral(a[from * k..(from + count) * k].to_vec())
+            StatePayload::Neutral {
+                modulus: *modulus,
+                conformation: a[from * k..(from + count) * k].to_vec(),
+            }
         }
         StatePayload::Native(b) => StatePayload::Native(match state.model {
             ModelKind::SlipLink => crate::models::slip_link::native_slice(b, from, count)?,
@@ -107,15 +113,22 @@ pub fn concat(parts: Vec<ModelState>) -> Result<ModelState, MicroError> {
                 })
                 .collect(),
         ),
-        StatePayload::Neutral(_) => StatePayload::Neutral(
-            parts
-                .iter()
-                .flat_map(|p| match &p.payload {
-                    StatePayload::Neutral(a) => a.clone(),
-                    _ => unreachable!("checked above"),
-                })
-                .collect(),
-        ),
+        StatePayload::Neutral { modulus, .. } => {
+            let mut all = Vec::new();
+            for p in &parts {
+                match &p.payload {
+                    StatePayload::Neutral {
+                        modulus: m,
+                        conformation: a,
+                    } if m == modulus => all.extend_from_slice(a),
+                    _ => return Err(err("neutral states of different moduli do not join")),
+                }
+            }
+            StatePayload::Neutral {
+                modulus: *modulus,
+                conformation: all,
+            }
+        }
         StatePayload::Native(_) => {
             let bytes: Vec<&[u8]> = parts
                 .iter()

@@ -51,12 +51,43 @@ pub enum StatePayload {
     Conformation(Vec<[Real; 6]>),
     /// The model-neutral summary every model can start from (a swap to another model):
     /// per particle the conformation tensor A (xx, yy, zz, xy, xz, yz) of the source,
-    /// the identity at equilibrium, defined through its stress, σ(p) = G0 (A − I) with
-    /// G0 the source's instantaneous modulus (Σ G_k of a conformation model; (4/15)
-    /// ⟨Σ|r|⟩ per chain for slip-links). Its stretch is carried by tr A (λ² = tr A/3).
-    Neutral(Vec<[Real; 6]>),
+    /// the identity at equilibrium, defined through its stress, σ(p) = G0 (A − I), and
+    /// G0, the source's instantaneous modulus (Σ G_k of a conformation model, G of the
+    /// dumbbells, (4/15)⟨Σ|r|⟩eq per chain for slip-links). Its stretch is carried by
+    /// tr A (λ² = tr A/3). A target of modulus G starts from I + (A − I) G0/G, so σ(p)
+    /// is the same right after the swap ([`neutral_target`]).
+    Neutral {
+        /// G0 of the source (σe).
+        modulus: Real,
+        /// A per particle.
+        conformation: Vec<[Real; 6]>,
+    },
     /// A model's own full state, encoded by that model.
     Native(Vec<u8>),
+}
+
+/// The conformation a model of modulus `g` starts from when the neutral state holds `a`
+/// of a source of modulus `g_src`: the same stress, I + (A − I) g_src/g, where that is
+/// positive definite. A softer target cannot always hold the source's stress (σ's
+/// smallest eigenvalue must stay above −g); it then takes the deviation scaled as far
+/// towards g_src/g as 90 % of the positive-definite limit allows (never less than A
+/// itself: the conformation is kept). `Err` when `a` is not finite and positive definite.
+pub fn neutral_target(a: &[Real; 6], g_src: Real, g: Real) -> Result<Mat3, String> {
+    use crate::models::conformation::min_eigenvalue;
+    let i = Mat3::identity();
+    let a = crate::math::sym_from_array(a);
+    if !a.iter().all(|x| x.is_finite()) || min_eigenvalue(&a) <= 0.0 {
+        return Err(format!(
+            "the neutral conformation {a} is not positive definite"
+        ));
+    }
+    let d = a - i;
+    let mut alpha = g_src / g;
+    let lmin = min_eigenvalue(&d);
+    if alpha > 1.0 && lmin < 0.0 {
+        alpha = alpha.min((0.9 / -lmin).max(1.0));
+    }
+    Ok(i + d * alpha)
 }
 
 /// Errors a micro model can stop with. Each names the particle and step it happened at.

@@ -41,8 +41,8 @@ impl Law {
         }
     }
 
-    /// The mode tensors A_k of a model-neutral conformation A (σ = G0 (A − I), G0 the
-    /// source's modulus; see [`StatePayload::Neutral`]).
+    /// The mode tensors A_k of a conformation A of this law's modulus Σ G_k (a neutral
+    /// state brought to it by [`crate::model::neutral_target`]).
     ///
     /// One mode takes A itself. Several modes share the deviation by the mode's share of
     /// the linear steady state: A_k − I = c_k (A − I) with c_k = τk G0/Σ_j G_j τ_j, so the
@@ -282,7 +282,10 @@ impl MicroModel for ConformationModel {
             model: self.kind,
             first: self.first,
             count: self.count,
-            payload: StatePayload::Neutral(a),
+            payload: StatePayload::Neutral {
+                modulus: gsum,
+                conformation: a,
+            },
         }
     }
 
@@ -310,14 +313,17 @@ impl MicroModel for ConformationModel {
                     .collect();
                 Ok(())
             }
-            StatePayload::Neutral(a) if a.len() == self.count => {
+            StatePayload::Neutral {
+                modulus,
+                conformation: a,
+            } if a.len() == self.count => {
+                let g: Real = (0..nm).map(|k| self.law.modulus(k)).sum();
                 for (p, t) in a.iter().enumerate() {
-                    let split = self.law.split(&sym_from_array(t)).map_err(|why| {
-                        MicroError::Import(format!(
-                            "particle {}: {why} (neutral conformation {t:?})",
-                            self.first + p
-                        ))
-                    })?;
+                    let split = crate::model::neutral_target(t, *modulus, g)
+                        .and_then(|t| self.law.split(&t).map_err(String::from))
+                        .map_err(|why| {
+                            MicroError::Import(format!("particle {}: {why}", self.first + p))
+                        })?;
                     self.a[p * nm..(p + 1) * nm].copy_from_slice(&split);
                 }
                 Ok(())

@@ -178,12 +178,14 @@ impl MicroModel for HookeanDumbbell {
             model: ModelKind::HookeanDumbbell,
             first: self.first,
             count: self.count,
-            payload: StatePayload::Neutral(
-                self.q
+            payload: StatePayload::Neutral {
+                modulus: self.params.g,
+                conformation: self
+                    .q
                     .chunks(n)
                     .map(|qs| sym_to_array(&Self::conformation(qs)))
                     .collect(),
-            ),
+            },
         }
     }
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError> {
@@ -202,15 +204,21 @@ impl MicroModel for HookeanDumbbell {
             (StatePayload::None, _) => Ok(()),
             // The held (equilibrium) dumbbells mapped by M = A^{1/2} C^{-1/2}, C their
             // conformation, so that the new conformation M C Mᵀ is exactly A.
-            (StatePayload::Neutral(a), _) if a.len() == self.count => {
+            (
+                StatePayload::Neutral {
+                    modulus,
+                    conformation: a,
+                },
+                _,
+            ) if a.len() == self.count => {
                 for (p, (qs, t)) in self.q.chunks_mut(n).zip(a).enumerate() {
-                    let target = crate::math::sym_from_array(t);
-                    let root = crate::math::spd_power(&target, 0.5).ok_or_else(|| {
-                        MicroError::Import(format!(
-                            "conformation of particle {} is not positive definite",
-                            self.first + p
-                        ))
-                    })?;
+                    let bad = |why: String| {
+                        MicroError::Import(format!("particle {}: {why}", self.first + p))
+                    };
+                    let target =
+                        crate::model::neutral_target(t, *modulus, self.params.g).map_err(bad)?;
+                    let root = crate::math::spd_power(&target, 0.5)
+                        .ok_or_else(|| bad("not positive definite".into()))?;
                     let m = crate::math::spd_power(&Self::conformation(qs), -0.5)
                         .map_or(root, |c| root * c);
                     qs.iter_mut().for_each(|x| *x = m * *x);

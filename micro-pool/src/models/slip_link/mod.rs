@@ -698,12 +698,14 @@ impl MicroModel for SlipLink {
             model: ModelKind::SlipLink,
             first: self.first,
             count: self.ens.len(),
-            payload: StatePayload::Neutral(
-                self.ens
+            payload: StatePayload::Neutral {
+                modulus: neutral::modulus(&self.consts),
+                conformation: self
+                    .ens
                     .par_iter()
                     .map(|e| crate::math::sym_to_array(&neutral::conformation(e, &self.consts)))
                     .collect(),
-            ),
+            },
         }
     }
 
@@ -750,14 +752,21 @@ impl MicroModel for SlipLink {
                     e.deform(&sq);
                 }
             }
-            (StatePayload::Neutral(a), _) if a.len() == self.ens.len() => {
-                let (first, k) = (self.first, self.consts);
+            (
+                StatePayload::Neutral {
+                    modulus,
+                    conformation: a,
+                },
+                _,
+            ) if a.len() == self.ens.len() => {
+                let (first, k, g) = (self.first, self.consts, *modulus);
                 self.ens
                     .par_iter_mut()
                     .zip(a.par_iter())
                     .enumerate()
                     .try_for_each(|(i, (e, t))| {
-                        neutral::impose(e, &crate::math::sym_from_array(t), &k)
+                        let excess = (crate::math::sym_from_array(t) - Mat3::identity()) * g;
+                        neutral::impose(e, &excess, &k)
                             .map(|_| ())
                             .map_err(|m| MicroError::Import(format!("particle {}: {m}", first + i)))
                     })?;

@@ -5,27 +5,29 @@
 //! - **Export**: the stress-conformation A = I + σ(p)/G0 per particle, with σ(p) the
 //!   per-chain stress relative to equilibrium and G0 = (4/15)⟨Σ|r|⟩eq = (4/5) σ_eq the
 //!   ensemble's instantaneous modulus (a small affine step strain γ gives σxy = G0 γ,
-//!   SPEC §3.1). A conformation model with modulus G starting from this A carries the
-//!   same orientation and stretch (tr A) and the stress G (A − I).
+//!   SPEC §3.1). A conformation model starting from it carries the same orientation,
+//!   stretch (tr A) and stress.
 //! - **Import** ("chains sampled so that their conformation matches A"): the model holds
 //!   an equilibrium ensemble (its initial, equilibrated state); every strand u of it is
-//!   replaced by s |u| B u/|B u|. The length scale s sets the stretch: tr σ_raw = s ⟨Σ|u|⟩,
-//!   so s makes tr σ_raw = 3σ_eq + G0 (tr A − 3) exactly. The orientation map B (symmetric
-//!   positive definite) is fitted so that the deviatoric stress is G0 (A − I) too, by the
-//!   fixed-point iteration C ← C + R/(0.2 tr σ_raw), B = C^{1/2}, R the deviatoric
-//!   residual (0.2 tr σ is the linear response of an isotropic ensemble to C − I under
-//!   this map: ⟨u_x u_y⟩ = (1/3 − 2/15) ε). So σ(p) right after the import is G0 (A − I)
-//!   to a relative 1e-9 (then rounded once to f32 storage, ≈ 1e-7), and an export right
-//!   after gives A back. Orientation alone, unlike an affine deformation by A^{1/2}, does
-//!   not stretch the strands of a flow-oriented but unstretched state (Wi_R < 1), which
-//!   would otherwise retract within τR and take ≈ 1/4 of the stress with it. Links,
-//!   ends and pairs are kept. A target the map cannot reach (orientation stress
-//!   saturates at full alignment) is approached as far as it goes: the best of 200
-//!   iterations is kept.
+//!   replaced by s |u| B u/|B u|, so that σ(p) becomes the source's stress
+//!   S = G_src (A − I). The length scale s sets the stretch: tr σ_raw = s ⟨Σ|u|⟩, so s
+//!   makes tr σ_raw = 3σ_eq + tr S exactly. The orientation map B (symmetric positive
+//!   definite) is fitted so that the deviatoric stress is that of S too: Newton's method
+//!   on C = B² (six components, tr C = 3 fixing the scale the map does not see) with a
+//!   finite-difference Jacobian and a halving line search, from C = A (the source's
+//!   orientation). So σ(p) right after the import is S to a relative 1e-10 (then rounded
+//!   once to the f32 storage, ≈ 1e-7), and an export right
+//!   after gives the source's stress back. Orientation alone, unlike an affine
+//!   deformation by A^{1/2}, does not stretch the strands of a flow-oriented but
+//!   unstretched state (Wi_R < 1), which would otherwise retract within τR and take ≈ 1/4
+//!   of the stress with it. Links, ends and pairs are kept. A target the map cannot
+//!   reach (orientation stress saturates at full alignment) is approached as far as it
+//!   goes (at most 50 Newton steps; the closest point is kept).
 
 use super::doi_takimoto::{Consts, Ensemble};
 use crate::math::{Mat3, Real, spd_power};
 use crate::models::conformation::min_eigenvalue;
+use nalgebra::Vector6;
 
 /// G0 = (4/5) σ_eq per chain (σe).
 pub fn modulus(c: &Consts) -> Real {
@@ -47,14 +49,14 @@ pub struct Fit {
     pub residual: Real,
 }
 
-/// Reorients (and stretches) the strands of `e` so that its stress-conformation becomes
-/// `a`; `Err` when `a` is not symmetric positive definite.
-pub fn impose(e: &mut Ensemble, a: &Mat3, c: &Consts) -> Result<Fit, String> {
-    if !a.iter().all(|x| x.is_finite()) || min_eigenvalue(a) <= 0.0 {
-        return Err(format!("conformation {a} is not positive definite"));
+/// Reorients (and stretches) the strands of `e` so that its stress relative to
+/// equilibrium becomes `excess` (σe per chain); `Err` when no stretch can give its trace.
+pub fn impose(e: &mut Ensemble, excess: &Mat3, c: &Consts) -> Result<Fit, String> {
+    if !excess.iter().all(|x| x.is_finite()) {
+        return Err(format!("stress {excess} is not finite"));
     }
     let i = Mat3::identity();
-    let target = i * c.sigma_eq + (a - i) * modulus(c);
+    let target = i * c.sigma_eq + excess;
     let tr = target.trace();
     let base = e.raw_stress().trace();
     if !(tr > 0.0 && base > 0.0) {
@@ -65,34 +67,74 @@ pub fn impose(e: &mut Ensemble, a: &Mat3, c: &Consts) -> Result<Fit, String> {
     let s = tr / base;
     let dev = |m: &Mat3| m - i * (m.trace() / 3.0);
     let want = dev(&target);
-    let mut cm = a * (3.0 / a.trace());
-    let mut best = (Real::INFINITY, i, 0usize);
-    for it in 0..200 {
-        let b = spd_power(&cm, 0.5).ok_or("lost positive definiteness")?;
+    // Unknowns: C (xx, yy, zz, xy, xz, yz) with B = C^{1/2}; equations: five deviatoric
+    // stress components and tr C = 3 (the map does not see the scale of B).
+    let residual = |c: &Mat3| -> Option<Vector6<Real>> {
+        let b = spd_power(c, 0.5)?;
         let r = want - dev(&e.oriented_stress(&b, s));
-        let res = r.amax() / tr;
-        if res < best.0 {
-            best = (res, b, it);
+        Some(Vector6::new(
+            r[(0, 0)],
+            r[(1, 1)],
+            r[(0, 1)],
+            r[(0, 2)],
+            r[(1, 2)],
+            (c.trace() - 3.0) * tr,
+        ))
+    };
+    let from6 = |v: &Vector6<Real>| Mat3::new(v[0], v[3], v[4], v[3], v[1], v[5], v[4], v[5], v[2]);
+    // Start from the orientation of the stress-conformation, scaled to trace 3.
+    let a0 = i + excess / modulus(c);
+    let mut cm = if min_eigenvalue(&a0) > 0.0 {
+        a0 * (3.0 / a0.trace())
+    } else {
+        i
+    };
+    let mut r = residual(&cm).ok_or("lost positive definiteness")?;
+    let mut it = 0;
+    // Newton with a finite-difference Jacobian (6 more stress passes per iteration) and a
+    // halving line search that keeps C positive definite.
+    while it < 50 && r.amax() / tr > 1e-10 {
+        it += 1;
+        let h = 1e-6;
+        let mut jac = nalgebra::Matrix6::<Real>::zeros();
+        for k in 0..6 {
+            let mut d = Vector6::zeros();
+            d[k] = h;
+            let Some(rk) = residual(&(cm + from6(&d))) else {
+                return Err("lost positive definiteness".into());
+            };
+            jac.set_column(k, &((rk - r) / h));
         }
-        if res < 1e-9 {
+        let Some(step) = jac.lu().solve(&(-r)) else {
+            break;
+        };
+        let mut lambda = 1.0;
+        let mut moved = false;
+        while lambda > 1e-4 {
+            let next = cm + from6(&(step * lambda));
+            if min_eigenvalue(&next) > 0.0
+                && let Some(rn) = residual(&next)
+                && rn.amax() < r.amax()
+            {
+                cm = next;
+                r = rn;
+                moved = true;
+                break;
+            }
+            lambda *= 0.5;
+        }
+        if !moved {
             break;
         }
-        let mut step = r / (0.2 * tr);
-        let mut next = cm + step;
-        let mut halvings = 0;
-        while min_eigenvalue(&next) <= 0.0 && halvings < 60 {
-            step *= 0.5;
-            next = cm + step;
-            halvings += 1;
-        }
-        if halvings == 60 {
-            break;
-        }
-        cm = next * (3.0 / next.trace());
     }
+    let best = (
+        r.amax() / tr,
+        spd_power(&cm, 0.5).ok_or("lost positive definiteness")?,
+        it,
+    );
     e.reorient(&best.1, s);
     Ok(Fit {
-        iterations: best.2 + 1,
+        iterations: best.2,
         residual: best.0,
     })
 }

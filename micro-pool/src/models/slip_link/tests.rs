@@ -583,3 +583,41 @@ fn rheology_does_not_depend_on_strand_storage_precision() {
         );
     }
 }
+
+#[test]
+fn neutral_export_and_import_carry_the_stress_over() {
+    // A sheared ensemble's neutral state, imported into a fresh equilibrium model: the
+    // stress of every particle is the source's (to the f32 storage), its invariants
+    // hold, and its own neutral export gives the same state back.
+    let k = vec![shear(0.05); 3];
+    let mut src = model(150, 4, 3, 51);
+    run_steps(&mut src, 0, 3000, 0.02, &k);
+    let mut s_src = vec![Mat3::zeros(); 3];
+    src.stress(&mut s_src);
+    let neutral = src.export_neutral();
+    let mut dst = model(150, 4, 3, 52);
+    run_steps(&mut dst, 0, 1000, 0.05, &[Mat3::zeros(); 3]);
+    dst.import_state(&neutral).unwrap();
+    check_all(&dst);
+    let mut s_dst = vec![Mat3::zeros(); 3];
+    dst.stress(&mut s_dst);
+    for (a, b) in s_dst.iter().zip(&s_src) {
+        assert!((a - b).amax() < 1e-5 * b.amax(), "{a} vs {b}");
+    }
+    let (
+        StatePayload::Neutral {
+            conformation: a, ..
+        },
+        StatePayload::Neutral {
+            conformation: b, ..
+        },
+    ) = (neutral.payload, dst.export_neutral().payload)
+    else {
+        panic!("neutral payloads")
+    };
+    for (x, y) in a.iter().zip(&b) {
+        for (u, v) in x.iter().zip(y) {
+            assert!((u - v).abs() < 1e-5, "{x:?} vs {y:?}");
+        }
+    }
+}

@@ -1,0 +1,114 @@
+//! Scheduled model swaps (`[[swap]]`) through the real binary: a swap to the same model
+//! changes nothing, and a chain of swaps (Newtonian → Oldroyd-B → Rolie-Poly →
+//! Oldroyd-B) gives the same outputs in-process and through two workers, whose pool
+//! starts at the first swap (a Newtonian epoch runs no workers).
+
+use mss_tests::*;
+use std::path::{Path, PathBuf};
+
+fn scene(dir: &Path, name: &str, model: &str, end: f64, swaps: &str) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("configs/quickstart.toml")).unwrap();
+    let mut text = text.replace("end = 30.0", &format!("end = {end}"));
+    if model != "oldroyd-b" {
+        text = text
+            .replace(
+                "[model]\nname = \"oldroyd-b\"\nlambda = 4.0         # E = λ/(C1 H²) = 1",
+                &format!("[model]\nname = \"{model}\""),
+            )
+            .replace("analytic = \"waters-king\"", "analytic = \"none\"");
+    }
+    let p = dir.join(format!("{name}.toml"));
+    std::fs::write(&p, format!("{text}\n{swaps}\n")).unwrap();
+    p
+}
+
+fn run(prefix: &str, config: &Path, out: &Path, workers: &str) -> String {
+    let o = run_watched(
+        mss_cmd(prefix)
+            .arg("run")
+            .arg(config)
+            .arg("--out")
+            .arg(out)
+            .args(["--no-progress", "--workers", workers])
+            .current_dir(root()),
+        "mss run",
+    );
+    let log = std::fs::read_to_string(out.join("run.log")).unwrap_or_default();
+    assert!(
+        o.status.success(),
+        "mss run failed:\n{}\n{log}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    log
+}
+
+#[test]
+fn a_scheduled_swap_to_the_same_model_changes_nothing() {
+    watchdog("same-model swap", || {
+        let prefix = unique_prefix("swsame");
+        let dir = TempDir::new("swsame");
+        let plain = scene(dir.path(), "plain", "oldroyd-b", 3.0, "");
+        let swapped = scene(
+            dir.path(),
+            "swapped",
+            "oldroyd-b",
+            3.0,
+            "[[swap]]\nat = 1.0\nmodel = \"oldroyd-b\"\nlambda = 4.0\n",
+        );
+        let refd = dir.path().join("ref");
+        run(&prefix, &plain, &refd, "0");
+        for w in ["0", "2"] {
+            let out = dir.path().join(format!("w{w}"));
+            let log = run(&prefix, &swapped, &out, w);
+            assert!(
+                log.contains("oldroyd-b → oldroyd-b (native state), epoch 1"),
+                "{log}"
+            );
+            assert_same_outputs(&refd, &out, &format!("same-model swap, {w} workers"));
+        }
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
+
+#[test]
+fn a_chain_of_swaps_gives_the_same_outputs_in_process_and_through_workers() {
+    watchdog("swap chain", || {
+        let prefix = unique_prefix("swchain");
+        let dir = TempDir::new("swchain");
+        let swaps = "[[swap]]\nat = 0.5\nmodel = \"oldroyd-b\"\nlambda = 4.0\n\n\
+                     [[swap]]\nat = 1.0\nmodel = \"rolie-poly\"\nbeta = 0.3\n\
+                     modes = [{ g = 1.0, tau-d = 4.0, tau-r = 1.0 }, { g = 0.5, tau-d = 1.0, tau-r = 0.3 }]\n\n\
+                     [[swap]]\nat = 1.5\nmodel = \"oldroyd-b\"\nlambda = 2.0\ng = 1.5\n";
+        let config = scene(dir.path(), "chain", "newtonian", 2.0, swaps);
+        let a = dir.path().join("w0");
+        let log = run(&prefix, &config, &a, "0");
+        for want in [
+            "newtonian → oldroyd-b (model-neutral state), epoch 1",
+            "oldroyd-b → rolie-poly (model-neutral state), epoch 2",
+            "rolie-poly → oldroyd-b (model-neutral state), epoch 3",
+        ] {
+            assert!(log.contains(want), "{want}: {log}");
+        }
+        let b = dir.path().join("w2");
+        let log = run(&prefix, &config, &b, "2");
+        assert!(log.contains("micro: in-process newtonian"), "{log}");
+        assert!(
+            log.contains("rolie-poly model, 480 particles, 2 workers"),
+            "{log}"
+        );
+        assert_same_outputs(&a, &b, "swap chain: 2 workers vs in-process");
+        let s = summary(&b);
+        let models: Vec<&str> = s["epochs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e["model"].as_str().unwrap())
+            .collect();
+        assert_eq!(
+            models,
+            ["newtonian", "oldroyd-b", "rolie-poly", "oldroyd-b"]
+        );
+        assert_eq!(s["eta0_p"], 3.0, "η0(p) of the last model, g λ");
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
