@@ -330,7 +330,7 @@ impl Analysis {
     }
 
     /// Write avg_line_y*.csv, probes.csv, probe_ns.csv, fields_avg.csv and fields_avg.vtu.
-    pub fn write(&self, dir: &Path) -> anyhow::Result<Vec<ProbeResult>> {
+    pub fn write(&self, dir: &Path) -> anyhow::Result<(Vec<ProbeResult>, Vec<Extreme>)> {
         for (y, pts, acc) in &self.lines {
             let name = format!("avg_line_y{}.csv", fmt_y(*y));
             let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join(&name))?);
@@ -433,6 +433,33 @@ impl Analysis {
                 cols[NF + 3].push(t);
             }
         }
+        let mut extremes = Vec::new();
+        for (name, k, largest) in [
+            ("wi_s", 8, true),
+            ("wi_e", 9, true),
+            ("gamma_dot", 7, true),
+            ("psd", NF, true),
+            ("lambda_max", NF + 2, true),
+            ("z", 10, false),
+        ] {
+            let best = cols[k]
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| v.is_finite() && (name != "z" || **v > 0.0))
+                .fold(None, |b: Option<(usize, Real)>, (i, v)| match b {
+                    Some((_, bv)) if (largest && bv >= *v) || (!largest && bv <= *v) => b,
+                    _ => Some((i, *v)),
+                });
+            if let Some((i, v)) = best {
+                extremes.push(Extreme {
+                    field: name.to_string(),
+                    largest,
+                    value: v,
+                    x: pts[i].x,
+                    y: pts[i].y,
+                });
+            }
+        }
         let mut fields: Vec<crate::output::vtk::Field> = Vec::new();
         let names: Vec<&'static str> = FIELDS
             .iter()
@@ -451,13 +478,28 @@ impl Analysis {
             &pts,
             fields,
         )?;
-        Ok(table)
+        Ok((table, extremes))
     }
 }
 
 fn fmt_y(y: Real) -> String {
     let s = format!("{y}");
     s.replace('-', "m").replace('.', "p")
+}
+
+/// The largest (or smallest) time-averaged value of a field on the 1 b map, and where.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Extreme {
+    /// Field name.
+    pub field: String,
+    /// Largest (true) or smallest (false).
+    pub largest: bool,
+    /// Value.
+    pub value: Real,
+    /// Cell centre x (b).
+    pub x: Real,
+    /// Cell centre y (b).
+    pub y: Real,
 }
 
 /// One probe's results: (mean, standard error) pairs.

@@ -1,7 +1,7 @@
 //! `mss rheo ...`: bulk rheology of the slip-link melt (SPEC §4), each subcommand writing
 //! CSV files and `summary.json` to `--out DIR`.
 
-use crate::rheo_plot::{Series, chart};
+use crate::plot::{Series, chart};
 use anyhow::Context;
 use micro_pool::models::slip_link::SlipLinkParams;
 use micro_pool::rheo::{elongation, equilibrium, lve, shear};

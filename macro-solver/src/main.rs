@@ -64,6 +64,28 @@ enum Command {
         /// Finite-volume cells on [0, L/2].
         #[arg(long, default_value_t = 2000)]
         cells: usize,
+        /// Also compare with the slip-link model under steady shear at these rates (1/τe;
+        /// include 0 for the quiescent hooking rate), e.g. `--compare-rates 0,0.01,0.03`.
+        #[arg(long, value_delimiter = ',')]
+        compare_rates: Vec<f64>,
+        /// Chains per ensemble for the comparison.
+        #[arg(long, default_value_t = 250)]
+        chains: usize,
+        /// Independent ensembles for the comparison.
+        #[arg(long, default_value_t = 8)]
+        ensembles: usize,
+        /// Averaging time of the comparison runs (τe), after 300 τe of flow.
+        #[arg(long, default_value_t = 600.0)]
+        t_run: f64,
+    },
+    /// Draw the figures of a run (maps, centreline, lines, n(s/L), probe table) into
+    /// RUN_DIR/figures from its time averages.
+    Plot {
+        /// Run directory.
+        run_dir: PathBuf,
+        /// Run directory of the Newtonian comparison flow (same geometry and η0).
+        #[arg(long)]
+        newtonian: Option<PathBuf>,
     },
     /// Benchmarks that print figures.
     #[command(subcommand)]
@@ -124,7 +146,14 @@ fn main_inner() -> anyhow::Result<()> {
             let s = macro_solver::study::converge(&cfg, &resolutions, &out)?;
             println!("{}", macro_solver::study::table(&cfg, &resolutions, &s));
         }
-        Command::Nprofile { out, cells } => {
+        Command::Nprofile {
+            out,
+            cells,
+            compare_rates,
+            chains,
+            ensembles,
+            t_run,
+        } => {
             let checks = macro_solver::nprofile::write(&out, cells)?;
             println!("n(s/L) written to {}/nprofile.csv", out.display());
             println!(
@@ -132,6 +161,36 @@ fn main_inner() -> anyhow::Result<()> {
             );
             for (name, diff, norm) in checks {
                 println!("  {name}: max relative difference {diff:.2e}; ∫n ds / Z = {norm:.5}");
+            }
+            if !compare_rates.is_empty() {
+                let cmp = macro_solver::nprofile::compare(
+                    &out,
+                    &compare_rates,
+                    chains,
+                    ensembles,
+                    t_run,
+                )?;
+                println!(
+                    "slip-link model under steady shear against the model equation (D0 = 0.05, ΔsH = ⟨s_head⟩):"
+                );
+                println!(
+                    "{:>8} {:>7} {:>7} {:>8} {:>9} {:>16} {:>16}",
+                    "rate", "Z", "L", "s_head", "Ṅ", "rms ΔsCR=s_head", "rms ΔsCR=0"
+                );
+                for (m, e1, e2) in &cmp {
+                    println!(
+                        "{:>8.4} {:>7.3} {:>7.3} {:>8.4} {:>9.4} {:>16.3} {:>16.3}",
+                        m.rate, m.z, m.l, m.s_head, m.n_dot, e1, e2
+                    );
+                }
+            }
+            for f in macro_solver::nprofile::plot(&out)? {
+                println!("{}", f.display());
+            }
+        }
+        Command::Plot { run_dir, newtonian } => {
+            for f in macro_solver::figures::plot(&run_dir, newtonian.as_deref())? {
+                println!("{}", f.display());
             }
         }
         Command::Bench(b) => macro_solver::bench::run(b)?,

@@ -404,3 +404,237 @@ mod tests {
         );
     }
 }
+
+/// What the slip-link model itself gives under steady simple shear.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Measured {
+    /// Shear rate (1/τe).
+    pub rate: Real,
+    /// ⟨Z⟩ (slip-links per chain).
+    pub z: Real,
+    /// ⟨L⟩ (a).
+    pub l: Real,
+    /// ⟨s_head⟩ (a).
+    pub s_head: Real,
+    /// Hooking rate per chain per τe (links surviving the model's hook-survival time).
+    pub n_dot: Real,
+    /// n(s/L) on the model's M bins (1/a).
+    pub n_s: Vec<Real>,
+}
+
+/// Run `ensembles` independent slip-link ensembles of `chains` chains (Z0 = 7, defaults
+/// otherwise) under steady shear `rate`: cheap equilibration, `t_transient` τe of flow,
+/// then `t_run` τe averaged every 5 τe.
+pub fn measure_slip_link(
+    rate: Real,
+    chains: usize,
+    ensembles: usize,
+    t_transient: Real,
+    t_run: Real,
+    dt: Real,
+    seed: u64,
+) -> anyhow::Result<Measured> {
+    use micro_pool::math::Mat3;
+    let params: micro_pool::ModelParams = toml::from_str(&format!(
+        "name = \"slip-link\"\nz0 = 7.0\nchains = {chains}\n[equilibration]\ntime = 1500.0\n"
+    ))?;
+    let mut model = micro_pool::build_model(&params, 0, ensembles, seed)?;
+    let mut kappa = Mat3::zeros();
+    kappa[(0, 1)] = rate;
+    let kap = vec![kappa; ensembles];
+    let mut sigma = vec![Mat3::zeros(); ensembles];
+    let mut diag = vec![protocol::Diagnostics::default(); ensembles];
+    let n_tr = (t_transient / dt).round() as u64;
+    let n_run = (t_run / dt).round() as u64;
+    let every = (5.0 / dt).round() as u64;
+    let mut step = 0u64;
+    let mut adv = |m: &mut Box<dyn micro_pool::MicroModel>, step: &mut u64| -> anyhow::Result<()> {
+        m.advance(
+            &micro_pool::StepCtx {
+                step: *step,
+                time: *step as Real * dt,
+                dt,
+                seed,
+            },
+            &kap,
+            &mut sigma,
+        )?;
+        *step += 1;
+        Ok(())
+    };
+    for _ in 0..n_tr {
+        adv(&mut model, &mut step)?;
+    }
+    model.diagnostics(&mut diag); // resets the hooking counters
+    let (mut z, mut l, mut sh, mut nd, mut ns, mut samples) =
+        (0.0, 0.0, 0.0, 0.0, vec![0.0; protocol::NS_BINS], 0usize);
+    for k in 1..=n_run {
+        adv(&mut model, &mut step)?;
+        if k % every == 0 {
+            model.diagnostics(&mut diag);
+            for d in &diag {
+                z += d.z_mean;
+                l += d.contour;
+                sh += d.s_head;
+                nd += d.hooking_rate;
+                ns.iter_mut().zip(&d.n_s).for_each(|(a, b)| *a += b);
+                samples += 1;
+            }
+        }
+    }
+    let n = samples.max(1) as Real;
+    Ok(Measured {
+        rate,
+        z: z / n,
+        l: l / n,
+        s_head: sh / n,
+        n_dot: nd / n,
+        n_s: ns.into_iter().map(|v| v / n).collect(),
+    })
+}
+
+/// Compare the model equation with the slip-link model under steady shear at `rates`
+/// (the first rate should be 0: it gives the quiescent Ṅ0). The equation takes Ṅ, Z, L
+/// and ΔsH = ⟨s_head⟩ from the measurement, ΔsCR = ⟨s_head⟩ or 0 (both are drawn), and
+/// D0 = 0.05 as in the paper's Table 3. Writes nprofile_compare.csv; returns, per rate,
+/// the measurement and the rms relative difference of each variant over the bins.
+pub fn compare(
+    dir: &std::path::Path,
+    rates: &[Real],
+    chains: usize,
+    ensembles: usize,
+    t_run: Real,
+) -> anyhow::Result<Vec<(Measured, Real, Real)>> {
+    use std::io::Write;
+    std::fs::create_dir_all(dir)?;
+    let mut meas = Vec::new();
+    for &r in rates {
+        eprintln!(
+            "slip-link under steady shear at {r}/τe: {ensembles} × {chains} chains, {t_run} τe ..."
+        );
+        meas.push(measure_slip_link(
+            r, chains, ensembles, 300.0, t_run, 0.02, 1,
+        )?);
+    }
+    let n0 = meas
+        .iter()
+        .find(|m| m.rate == 0.0)
+        .map(|m| m.n_dot)
+        .unwrap_or(meas[0].n_dot);
+    let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("nprofile_compare.csv"))?);
+    writeln!(f, "rate,s_over_l,n_slip_link,n_eq_cr,n_eq_nocr")?;
+    let mut out = Vec::new();
+    for m in meas {
+        let mk = |ds_cr: Real| Case {
+            name: "sl",
+            l: m.l,
+            z: m.z,
+            n_dot: m.n_dot,
+            n_dot0: n0,
+            ds_h: m.s_head,
+            ds_cr,
+            d0: 0.05,
+        };
+        let (with_cr, no_cr) = (
+            solve_numeric(&mk(m.s_head), 2000),
+            solve_numeric(&mk(0.0), 2000),
+        );
+        let bins = m.n_s.len();
+        let (mut e1, mut e2) = (0.0, 0.0);
+        for (b, nsl) in m.n_s.iter().enumerate() {
+            let x = (b as Real + 0.5) / bins as Real;
+            let s = x.min(1.0 - x) * m.l; // the equation is solved on [0, L/2]
+            let (a, c) = (with_cr.at(s), no_cr.at(s));
+            writeln!(f, "{},{x:.4},{nsl:.6e},{a:.6e},{c:.6e}", m.rate)?;
+            e1 += ((a - nsl) / nsl).powi(2);
+            e2 += ((c - nsl) / nsl).powi(2);
+        }
+        out.push((m, (e1 / bins as Real).sqrt(), (e2 / bins as Real).sqrt()));
+    }
+    Ok(out)
+}
+
+/// nprofile.png (Table 3 sets and the closed forms) and, if present,
+/// nprofile_compare.png (slip-link against the equation) from the CSVs in `dir`.
+pub fn plot(dir: &std::path::Path) -> anyhow::Result<Vec<std::path::PathBuf>> {
+    use crate::figures::Table;
+    use crate::plot::{Series, chart};
+    let mut files = Vec::new();
+    let t = std::fs::read_to_string(dir.join("nprofile.csv"))?;
+    let mut groups: Vec<(String, Vec<(Real, Real)>)> = Vec::new();
+    for line in t.lines().skip(1) {
+        let c: Vec<&str> = line.split(',').collect();
+        let key = format!("{} ({})", c[0], c[1]);
+        let p = (
+            c[2].parse().unwrap_or(Real::NAN),
+            c[3].parse().unwrap_or(Real::NAN),
+        );
+        match groups.iter_mut().find(|g| g.0 == key) {
+            Some(g) => g.1.push(p),
+            None => groups.push((key, vec![p])),
+        }
+    }
+    let series: Vec<Series> = groups
+        .into_iter()
+        .map(|(k, pts)| {
+            if k.contains("numerical-averaged") {
+                Series::dots(&k, pts.into_iter().step_by(80).collect())
+            } else {
+                Series::line(&k, pts)
+            }
+        })
+        .collect();
+    let path = dir.join("nprofile.png");
+    chart(
+        &path,
+        "model equation for n(s): Table 3 sets and closed forms",
+        "s/L",
+        "n (1/a)",
+        false,
+        false,
+        &series,
+    )?;
+    files.push(path);
+    let cmp = dir.join("nprofile_compare.csv");
+    if cmp.exists() {
+        let c = Table::read(&cmp)?;
+        let rates: Vec<Real> = {
+            let mut r: Vec<Real> = c.col("rate").to_vec();
+            r.dedup();
+            r
+        };
+        let mut series = Vec::new();
+        for r in rates {
+            let rows: Vec<usize> = (0..c.rows).filter(|&k| c.col("rate")[k] == r).collect();
+            let pts = |col: &str| {
+                rows.iter()
+                    .map(|&k| (c.col("s_over_l")[k], c.col(col)[k]))
+                    .collect::<Vec<_>>()
+            };
+            series.push(Series::dots(
+                &format!("slip-link, γ̇ = {r}"),
+                pts("n_slip_link"),
+            ));
+            series.push(Series::line(
+                &format!("equation ΔsCR = s_head, γ̇ = {r}"),
+                pts("n_eq_cr"),
+            ));
+            series.push(Series::line(
+                &format!("equation ΔsCR = 0, γ̇ = {r}"),
+                pts("n_eq_nocr"),
+            ));
+        }
+        let path = dir.join("nprofile_compare.png");
+        chart(
+            &path,
+            "n(s/L): slip-link model under steady shear against the model equation",
+            "s/L",
+            "n (1/a)",
+            false,
+            false,
+            &series,
+        )?;
+        files.push(path);
+    }
+    Ok(files)
+}

@@ -102,9 +102,63 @@ pub fn one_screen(sm: &Summary, dir: &Path) -> String {
             100.0 * o.time_error
         );
     }
+    if sm.chains_per_particle > 0 {
+        let _ = writeln!(
+            s,
+            "micro: {} chains per particle, {:.3e} chain-steps/s; η0(p) = {:.4} σe τe, τd = {:.1} τe (measured, used for Wi)",
+            sm.chains_per_particle, sm.chain_steps_per_second, sm.eta0_p, sm.tau_d
+        );
+    }
+    if let (Some((q, se)), Some((t0, t1))) = (sm.flow_rate_avg, sm.average_window) {
+        let _ = writeln!(
+            s,
+            "averages over {t0}–{t1} τe ({} samples): flow rate Q = {q:.5} ± {se:.5} b²/τe",
+            sm.average_samples
+        );
+    }
+    for e in &sm.extremes {
+        let what = match e.field.as_str() {
+            "wi_s" => "largest Wi(s) = |Dxy| τd",
+            "wi_e" => "largest Wi(e) = |Dxx| τd",
+            "gamma_dot" => "largest shear rate γ̇",
+            "psd" => "largest PSD",
+            "lambda_max" => "strongest chain orientation λmax",
+            "z" => "fewest entanglements Z̄",
+            _ => continue,
+        };
+        let _ = writeln!(s, "  {what}: {:.4} at ({:.1}, {:.1}) b", e.value, e.x, e.y);
+    }
+    if !sm.probes.is_empty() && sm.chains_per_particle > 0 {
+        let _ = writeln!(s, "  probe (b)        λmax            θ (deg)         Z̄");
+        for p in &sm.probes {
+            let _ = writeln!(
+                s,
+                "  {:<14} {:.4} ± {:.4}  {:>6.1} ± {:<5.1}  {:.3} ± {:.3}",
+                format!("({}, {})", p.x, p.y),
+                p.lambda_max.0,
+                p.lambda_max.1,
+                p.theta.0,
+                p.theta.1,
+                p.z.0,
+                p.z.1
+            );
+        }
+        let _ = writeln!(
+            s,
+            "  (isotropic: λmax = 1/3; θ is the angle of the main orientation to the flow direction)"
+        );
+    }
+    let figs = dir.join("figures");
+    if figs.exists() {
+        let _ = writeln!(
+            s,
+            "figures: {} (maps, centreline, lines, n(s/L), probe table)",
+            figs.display()
+        );
+    }
     let _ = write!(
         s,
-        "outputs in {}: summary.json, profiles.csv, centreline.csv, fluid.pvd (ParaView), run.log",
+        "outputs in {}: summary.json, profiles.csv, centreline.csv, line and probe CSVs, fluid.pvd (ParaView), run.log",
         dir.display()
     );
     s

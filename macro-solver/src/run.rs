@@ -349,6 +349,11 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     let eta0_p = coupling.eta0();
     let tau_d = coupling.relaxation_times().tau_d;
     write_vtu(&out.join("walls.vtu"), "walls", &geom.wall, vec![])?;
+    let walls_csv: String = std::iter::once("x,y".to_string())
+        .chain(geom.wall.iter().map(|w| format!("{},{}", w.x, w.y)))
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(out.join("walls.csv"), walls_csv + "\n")?;
     let mut solver = Solver::new(Params::from_config(cfg), geom, cfg.h, eta0_p);
     let exact = analytic(cfg);
     let half = 0.5 * cfg.raw.geometry.width;
@@ -418,6 +423,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     let mut next_out = interval;
     let every = (steps / 2000).max(1);
     let mut centre: Vec<(Real, Real, Real, Real)> = vec![(0.0, 0.0, 0.5 * cfg.spacing, 0.0)];
+    let mut momentum: Vec<(Real, Real)> = vec![(0.0, 0.0)];
     let (mut dmax, mut dsq, mut fallbacks) = (0.0 as Real, 0.0, 0u64);
     let mut progress = Progress::new(steps, show_bar);
     let start = Instant::now();
@@ -439,6 +445,10 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
             let q =
                 profiles::flow_rate((0..nf).map(|i| solver.volume(i)), &solver.v, solver.geom.lx);
             centre.push((solver.time, v, y, q));
+            momentum.push((
+                solver.time,
+                solver.mass * solver.v.iter().map(|u| u.x).sum::<Real>(),
+            ));
         }
         if solver.time >= next_out - 0.5 * cfg.dt || solver.step == steps {
             coupling.diagnostics(&mut diag)?;
@@ -485,13 +495,41 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         })
     });
 
-    let (probes, flow_avg, samples) = match &analysis {
+    let (probes, extremes, flow_avg, samples) = match &analysis {
         Some(a) => {
-            let t = a.write(out)?;
-            (t, Some(crate::analysis::mean_se(&a.flow)), a.samples)
+            let (t, e) = a.write(out)?;
+            (t, e, Some(crate::analysis::mean_se(&a.flow)), a.samples)
         }
-        None => (Vec::new(), None, 0),
+        None => (Vec::new(), Vec::new(), None, 0),
     };
+    let chains = match &cfg.raw.model {
+        ModelParams::SlipLink(p) => p.chains,
+        ModelParams::HookeanDumbbell(p) => p.chains,
+        _ => 0,
+    };
+    // Momentum balance: the rate of change of the total x-momentum over the last 10 % of
+    // the run (least-squares slope) relative to the body force on the fluid, M F/C1 in
+    // these units. 0 when the walls carry the whole body force (steady), 1 for free fall.
+    let body = solver.mass * nf as Real * cfg.raw.physics.force[0] / cfg.raw.physics.c1;
+    let momentum_imbalance = (body != 0.0).then(|| {
+        let t_end = solver.time;
+        let tail: Vec<(Real, Real)> = momentum
+            .iter()
+            .copied()
+            .filter(|m| m.0 >= 0.9 * t_end)
+            .collect();
+        let n = tail.len() as Real;
+        if n < 2.0 {
+            return Real::NAN;
+        }
+        let (mt, mp) = (
+            tail.iter().map(|m| m.0).sum::<Real>() / n,
+            tail.iter().map(|m| m.1).sum::<Real>() / n,
+        );
+        let num: Real = tail.iter().map(|m| (m.0 - mt) * (m.1 - mp)).sum();
+        let den: Real = tail.iter().map(|m| (m.0 - mt).powi(2)).sum();
+        (num / den) / body
+    });
     let summary = Summary {
         scene: cfg.name().to_string(),
         model: coupling.model().to_string(),
@@ -518,6 +556,11 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         average_window: cfg.window(),
         average_samples: samples,
         probes,
+        extremes,
+        chains_per_particle: chains,
+        momentum_imbalance,
+        mean_density: solver.rho.iter().sum::<Real>() / nf as Real,
+        chain_steps_per_second: (chains as Real * nf as Real * solver.step as Real) / wall,
         centreline_max: last_line
             .iter()
             .map(|b| b.vx)
@@ -530,6 +573,16 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         out.join("summary.json"),
         serde_json::to_string_pretty(&summary)?,
     )?;
+    if analysis.is_some() && cfg.raw.geometry.kind == GeometryKind::Contraction {
+        match crate::figures::plot(out, None) {
+            Ok(files) => log.line(&format!(
+                "{} figures in {}",
+                files.len(),
+                out.join("figures").display()
+            )),
+            Err(e) => log.line(&format!("figures not drawn: {e:#}")),
+        }
+    }
     log.line(&format!(
         "done: {} steps in {wall:.2} s ({:.3} M particle-steps/s), max |ρ−1| = {:.3e}{}",
         solver.step,

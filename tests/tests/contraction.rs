@@ -17,7 +17,8 @@ fn newtonian_contraction_is_steady_and_symmetric() {
     let text = std::fs::read_to_string(root().join("configs/contraction-newtonian.toml")).unwrap();
     let text = text
         .replace("end = 60.0", "end = 16.0")
-        .replace("output-interval = 5.0", "output-interval = 4.0");
+        .replace("output-interval = 5.0", "output-interval = 4.0")
+        .replace("average-from = 40.0", "average-from = 12.0");
     let cfg = dir.join("c.toml");
     std::fs::write(&cfg, text).unwrap();
     let out = mss(
@@ -59,4 +60,82 @@ fn newtonian_contraction_is_steady_and_symmetric() {
         });
     assert!((hi - lo) / hi < 0.005, "flow rate not steady: {lo} .. {hi}");
     assert!(lo > 0.0);
+    // Momentum balance: in steady flow the walls carry the whole body force; the total
+    // momentum's rate of change is below 1 % of the body force (it is what is left of
+    // the start-up transient, measured ~1e-4).
+    let imb = s["momentum_imbalance"].as_f64().unwrap();
+    assert!(imb.abs() < 0.01, "momentum imbalance {imb}");
+    let rho = s["mean_density"].as_f64().unwrap();
+    assert!((rho - 1.0).abs() < 1e-3, "mean density {rho}");
+}
+
+/// Issue 5: a short coupled slip-link run of the paper's scene through two iceoryx2
+/// workers (the quickstart scene cut to 4 τe, equilibration 100 τe, 20 chains): it
+/// completes, conserves mass (mean density 1 within 1e-3; the particle count is fixed),
+/// takes up momentum as the body force drives it (imbalance between 0 and 1: the melt
+/// accelerates and the walls already resist) and keeps the density fluctuation below
+/// 1 %; time averages, probes and figures are written.
+#[test]
+fn short_coupled_slip_link_run_in_the_contraction() {
+    let dir = scratch("contraction-slip-link");
+    let text = std::fs::read_to_string(root().join("configs/quickstart.toml")).unwrap();
+    let text = text
+        .replace("end = 60.0", "end = 4.0")
+        .replace("output-interval = 20.0", "output-interval = 2.0")
+        .replace("average-from = 40.0", "average-from = 2.0")
+        .replace("sample-interval = 1.0", "sample-interval = 0.5")
+        .replace("chains = 50 ", "chains = 20 ")
+        .replace("time = 1500.0", "time = 100.0");
+    assert!(
+        text.contains("chains = 20 ") && text.contains("time = 100.0"),
+        "quickstart.toml changed: update this test"
+    );
+    let cfg = dir.join("c.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let run = dir.join("run");
+    let out = mss(
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--out",
+            run.to_str().unwrap(),
+            "--no-progress",
+            "--workers",
+            "2",
+        ],
+        Duration::from_secs(1200),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let s = summary(&run);
+    assert_eq!(s["model"], "slip-link");
+    assert!(
+        s["coupling"].as_str().unwrap().contains("2 workers"),
+        "{}",
+        s["coupling"]
+    );
+    let rho = s["mean_density"].as_f64().unwrap();
+    assert!((rho - 1.0).abs() < 1e-3, "mean density {rho}");
+    let d = s["density_fluctuation_max"].as_f64().unwrap();
+    assert!(d < 0.01, "density fluctuation {d}");
+    let imb = s["momentum_imbalance"].as_f64().unwrap();
+    assert!(imb > 0.0 && imb < 1.0, "momentum imbalance {imb}");
+    assert_eq!(s["probes"].as_array().unwrap().len(), 8);
+    assert!(s["chain_steps_per_second"].as_f64().unwrap() > 0.0);
+    for f in [
+        "fields_avg.csv",
+        "avg_line_y0.csv",
+        "avg_line_ym0p5.csv",
+        "avg_line_ym6p5.csv",
+        "probes.csv",
+        "probe_ns.csv",
+        "figures/map_z.png",
+        "figures/ns_probes.png",
+        "figures/probes.png",
+    ] {
+        assert!(run.join(f).exists(), "{f} missing");
+    }
 }

@@ -1,6 +1,6 @@
 //! `mss run` through the iceoryx2 workers: the outputs (CSV and VTK) are bit-identical
 //! to the in-process run for 0, 1 and 2 workers and for hand-started workers, on the
-//! quickstart scene (Oldroyd-B) and on a stochastic model (Hookean dumbbells).
+//! Oldroyd-B start-up scene (configs/startup-oldroyd-b.toml; the quickstart of issue 3) and on a stochastic model (Hookean dumbbells).
 
 use mss_tests::*;
 use std::path::{Path, PathBuf};
@@ -72,7 +72,7 @@ fn run(prefix: &str, config: &Path, out: &Path, extra: &[&str]) -> String {
 
 /// The quickstart scene shortened to `end` τe (same physics, fewer steps).
 fn short_scene(dir: &Path, model: &str, end: f64) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/quickstart.toml")).unwrap();
+    let text = std::fs::read_to_string(root().join("configs/startup-oldroyd-b.toml")).unwrap();
     let mut text = text.replace("end = 30.0", &format!("end = {end}"));
     if model == "hookean-dumbbell" {
         let model_at = text.find("[model]").unwrap();

@@ -71,12 +71,19 @@ fn oldroyd_b_waters_king() {
     assert!(d < 0.01, "density fluctuation {d}");
 }
 
-/// The built-in default scene runs with no config and shows the overshoot.
+/// The Oldroyd-B start-up scene (issue 2's quickstart) shows the overshoot and writes the
+/// run directory a user expects.
 #[test]
-fn default_scene_runs() {
-    let dir = scratch("default-scene");
+fn startup_scene_outputs() {
+    let dir = scratch("startup-scene");
     let out = mss(
-        &["run", "--out", dir.to_str().unwrap(), "--no-progress"],
+        &[
+            "run",
+            "configs/startup-oldroyd-b.toml",
+            "--out",
+            dir.to_str().unwrap(),
+            "--no-progress",
+        ],
         WATCHDOG,
     );
     assert!(
@@ -85,7 +92,7 @@ fn default_scene_runs() {
         String::from_utf8_lossy(&out.stderr)
     );
     let s = summary(&dir);
-    assert_eq!(s["scene"], "quickstart");
+    assert_eq!(s["scene"], "startup-oldroyd-b");
     assert!(s["overshoot"]["value_error"].as_f64().unwrap() < 0.05);
     for f in [
         "config.toml",
@@ -100,4 +107,19 @@ fn default_scene_runs() {
     }
     let pvd = std::fs::read_to_string(dir.join("fluid.pvd")).unwrap();
     assert!(pvd.matches("<DataSet").count() >= 30);
+}
+
+/// The built-in default scene is configs/quickstart.toml (`mss check` of the file and the
+/// resolved built-in scene agree); its full run is the README's first command.
+#[test]
+fn default_scene_is_the_quickstart_config() {
+    let file = std::fs::read_to_string(mss_tests::root().join("configs/quickstart.toml")).unwrap();
+    assert!(file.contains("name = \"quickstart\"") && file.contains("name = \"slip-link\""));
+    let out = mss(&["check", "configs/quickstart.toml"], WATCHDOG);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("3304 fluid"));
 }

@@ -104,6 +104,17 @@ pub struct Summary {
     pub average_samples: usize,
     /// Probe table (time averages with standard errors).
     pub probes: Vec<crate::analysis::ProbeResult>,
+    /// Extremes of the time-averaged maps (where Wi, PSD, λmax peak and Z̄ dips).
+    pub extremes: Vec<crate::analysis::Extreme>,
+    /// d(total x-momentum)/dt over the last 10 % of the run relative to the body force
+    /// M F/C1: 0 when the walls carry the body force (steady flow), 1 for free fall.
+    pub momentum_imbalance: Option<Real>,
+    /// Mean density of the fluid particles at the end (mass conservation: 1).
+    pub mean_density: Real,
+    /// Chains per fluid particle (chain-ensemble models; 0 otherwise).
+    pub chains_per_particle: usize,
+    /// Chain-steps per wall-clock second over the flow (chains × particles × steps / s).
+    pub chain_steps_per_second: Real,
     /// Largest mean v_x along the centreline y = 0 at the end (bins one spacing wide).
     pub centreline_max: Real,
     /// Mirror asymmetry of the centreline v_x about x = 0 at the end:
