@@ -74,6 +74,29 @@ pub struct RawConfig {
     /// Analysis against analytic solutions.
     #[serde(default)]
     pub analysis: AnalysisConfig,
+    /// How often the micro side is advanced (multi-rate stepping).
+    #[serde(default)]
+    pub coupling: CouplingConfig,
+}
+
+/// Multi-rate stepping: the micro model advances every `micro-every` macro steps, over
+/// `micro-every` Δt in `micro-substeps` substeps, under κ averaged over those steps.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct CouplingConfig {
+    /// Macro steps per micro update k, in [1, 1000].
+    pub micro_every: u64,
+    /// Micro substeps per update m, in [1, k].
+    pub micro_substeps: u64,
+}
+
+impl Default for CouplingConfig {
+    fn default() -> Self {
+        CouplingConfig {
+            micro_every: 1,
+            micro_substeps: 1,
+        }
+    }
 }
 
 fn default_seed() -> u64 {
@@ -533,6 +556,21 @@ impl Config {
                 "time.output-interval",
                 format!("{}", t.output_interval),
                 "must be at least one time step",
+            ));
+        }
+        let cp = &raw.coupling;
+        if !(1..=1000).contains(&cp.micro_every) {
+            return Err(range(
+                "coupling.micro-every",
+                cp.micro_every.to_string(),
+                "must be an integer in [1, 1000]",
+            ));
+        }
+        if !(1..=cp.micro_every).contains(&cp.micro_substeps) {
+            return Err(range(
+                "coupling.micro-substeps",
+                cp.micro_substeps.to_string(),
+                "must be an integer in [1, coupling.micro-every]",
             ));
         }
         let a = &raw.analysis;

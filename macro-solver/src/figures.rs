@@ -57,7 +57,13 @@ impl Table {
 }
 
 /// (file, title, colour-bar label, values, arrows) of one map.
-type MapJob<'a> = (&'a str, &'a str, &'a str, Vec<f64>, &'a [(f64, f64, f64, f64)]);
+type MapJob<'a> = (
+    &'a str,
+    &'a str,
+    &'a str,
+    Vec<f64>,
+    &'a [(f64, f64, f64, f64)],
+);
 
 fn line_file(dir: &Path, y: f64) -> PathBuf {
     dir.join(format!(

@@ -15,6 +15,7 @@ pub mod geometry;
 pub mod nprofile;
 pub mod output;
 pub mod plot;
+pub mod project;
 pub mod report;
 pub mod run;
 pub mod services;

@@ -87,6 +87,20 @@ enum Command {
         #[arg(long)]
         newtonian: Option<PathBuf>,
     },
+    /// Project the wall time of a run from step times measured at full size.
+    Project {
+        /// Scene config (TOML).
+        config: PathBuf,
+        /// Coupled steps to time.
+        #[arg(long, default_value_t = 20)]
+        steps: usize,
+        /// Micro workers (default as for `mss run`).
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Scratch run directory for the workers.
+        #[arg(long, default_value = "runs/project")]
+        out: PathBuf,
+    },
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(macro_solver::bench::BenchCommand),
@@ -192,6 +206,35 @@ fn main_inner() -> anyhow::Result<()> {
             for f in macro_solver::figures::plot(&run_dir, newtonian.as_deref())? {
                 println!("{}", f.display());
             }
+        }
+        Command::Project {
+            config,
+            steps,
+            workers,
+            out,
+        } => {
+            let cfg = load(Some(&config))?;
+            let backend =
+                macro_solver::run::Backend::from_flags(workers, None, cfg.raw.model.kind());
+            let p = macro_solver::project::project(&cfg, &backend, steps, &out)?;
+            let h = |s: f64| s / 3600.0;
+            println!(
+                "{}: {} fluid particles × {} chains, backend {backend:?}",
+                cfg.source, p.particles, p.chains
+            );
+            println!(
+                "measured: {:.1} ms per coupled step (mean over {} steps), {:.3e} chain-steps/s",
+                p.step_seconds * 1e3,
+                p.samples,
+                p.chain_steps_per_second
+            );
+            println!(
+                "projected: flow {} steps = {:.2} h, equilibration {:.2} h, total {:.2} h on this machine",
+                p.steps,
+                h(p.flow_seconds),
+                h(p.equilibration_seconds),
+                h(p.flow_seconds + p.equilibration_seconds)
+            );
         }
         Command::Bench(b) => macro_solver::bench::run(b)?,
         Command::Rheo(r) => macro_solver::cli_rheo::run(r)?,

@@ -138,23 +138,30 @@ pub fn coupling(
         }),
         Backend::ExternalWorkers(k) => Some(WorkerSource::External { count: *k }),
     };
-    match workers {
-        None => Ok(Box::new(InProcess::new(
-            &cfg.raw.model,
-            fluid,
-            cfg.raw.seed,
-        )?)),
+    let inner: Box<dyn Coupling> = match workers {
+        None => Box::new(InProcess::new(&cfg.raw.model, fluid, cfg.raw.seed)?),
         Some(source) => {
             let mut opts = PoolOptions::spawn(1, out);
             opts.workers = source;
-            Ok(Box::new(IceoryxPool::launch(
+            Box::new(IceoryxPool::launch(
                 &cfg.raw.model,
                 fluid,
                 cfg.raw.seed,
                 opts,
-            )?))
+            )?)
         }
-    }
+    };
+    let cp = &cfg.raw.coupling;
+    Ok(if cp.micro_every > 1 || cp.micro_substeps > 1 {
+        Box::new(crate::coupling::MultiRate::new(
+            inner,
+            cp.micro_every,
+            cp.micro_substeps,
+            fluid,
+        ))
+    } else {
+        inner
+    })
 }
 
 fn create_dir(dir: &Path) -> anyhow::Result<()> {

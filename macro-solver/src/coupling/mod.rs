@@ -6,9 +6,11 @@
 
 pub mod iceoryx;
 mod inprocess;
+mod multirate;
 
 pub use iceoryx::{IceoryxPool, PoolOptions, WorkerSource};
 pub use inprocess::InProcess;
+pub use multirate::MultiRate;
 
 use micro_pool::math::{Mat3, Real};
 use micro_pool::{Diagnostics, MicroError, ModelKind, RelaxationTimes, StepCtx};

@@ -1,0 +1,98 @@
+//! Multi-rate coupling (DESIGN.md, "Multi-rate"): the micro side advances once every k
+//! macro steps, over kΔt, under κ averaged over the last k macro steps, in m substeps of
+//! kΔt/m; σ(p) is held between updates.
+//!
+//! Why it is sound: the macro Δt is set by the artificial sound speed (Δt = 0.005 τe at
+//! c = 50 b/τe), while the micro dynamics is set by τe, τR = 49 τe and τd ≈ 250 τe, and the
+//! flow changes κ on the time a particle takes to cross the contraction (≫ 1 τe). The
+//! slip-link equilibrium statistics are the same at Δt = 0.005 and 0.05 (SPEC §3.1).
+//! What it costs: σ(p) lags the flow by up to kΔt, and κ is smoothed over kΔt.
+//!
+//! Determinism: the micro step counter passed on is n/k·m + j (macro step n at the start of
+//! the window, substep j), so random streams stay keyed on (seed, particle, micro step),
+//! independent of the worker split.
+
+use super::{Coupling, CouplingError};
+use micro_pool::math::{Mat3, Real};
+use micro_pool::{Diagnostics, ModelKind, RelaxationTimes, StepCtx};
+
+/// A coupling that calls its inner coupling every `every` macro steps.
+pub struct MultiRate {
+    inner: Box<dyn Coupling>,
+    every: u64,
+    substeps: u64,
+    sum: Vec<Mat3>,
+    count: u64,
+    held: Vec<Mat3>,
+}
+
+impl MultiRate {
+    /// Wrap `inner`: micro update every `every` macro steps in `substeps` substeps.
+    pub fn new(inner: Box<dyn Coupling>, every: u64, substeps: u64, particles: usize) -> Self {
+        MultiRate {
+            inner,
+            every: every.max(1),
+            substeps: substeps.max(1),
+            sum: vec![Mat3::zeros(); particles],
+            count: 0,
+            held: vec![Mat3::zeros(); particles],
+        }
+    }
+}
+
+impl Coupling for MultiRate {
+    fn model(&self) -> ModelKind {
+        self.inner.model()
+    }
+    fn eta0(&self) -> Real {
+        self.inner.eta0()
+    }
+    fn relaxation_times(&self) -> RelaxationTimes {
+        self.inner.relaxation_times()
+    }
+    fn step(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), CouplingError> {
+        for (s, k) in self.sum.iter_mut().zip(kappa) {
+            *s += k;
+        }
+        self.count += 1;
+        if ctx.step % self.every == 0 {
+            // κ averaged over the steps since the last update (just κ_0 at the start).
+            let n = self.count as Real;
+            let avg: Vec<Mat3> = self.sum.iter().map(|s| s / n).collect();
+            self.sum.iter_mut().for_each(|s| *s = Mat3::zeros());
+            self.count = 0;
+            let dt = ctx.dt * self.every as Real / self.substeps as Real;
+            let first = ctx.step / self.every * self.substeps;
+            for j in 0..self.substeps {
+                let sub = StepCtx {
+                    step: first + j,
+                    time: ctx.time + j as Real * dt,
+                    dt,
+                    seed: ctx.seed,
+                };
+                self.inner.step(&sub, &avg, &mut self.held)?;
+            }
+        }
+        sigma.copy_from_slice(&self.held);
+        Ok(())
+    }
+    fn diagnostics(&mut self, out: &mut [Diagnostics]) -> Result<(), CouplingError> {
+        self.inner.diagnostics(out)
+    }
+    fn describe(&self) -> String {
+        format!(
+            "{}; micro every {} macro steps in {} substep(s)",
+            self.inner.describe(),
+            self.every,
+            self.substeps
+        )
+    }
+    fn shutdown(&mut self) -> Result<(), CouplingError> {
+        self.inner.shutdown()
+    }
+}
