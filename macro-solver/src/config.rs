@@ -180,6 +180,8 @@ pub struct SphConfig {
     pub viscous: ViscousOperator,
     /// Stop when |ρ − 1| of any particle exceeds this, in (0, 0.5].
     pub max_density_deviation: Real,
+    /// Stop when two particles come closer than this (spacings), in [0, 1).
+    pub min_distance: Real,
 }
 
 impl Default for SphConfig {
@@ -192,6 +194,7 @@ impl Default for SphConfig {
             wall_velocity: WallVelocity::Msph,
             viscous: ViscousOperator::Morris,
             max_density_deviation: 0.05,
+            min_distance: 0.2,
         }
     }
 }
@@ -509,6 +512,13 @@ impl Config {
                 "sph.max-density-deviation",
                 format!("{}", s.max_density_deviation),
                 "must lie in (0, 0.5]",
+            ));
+        }
+        if !(0.0..1.0).contains(&s.min_distance) {
+            return Err(range(
+                "sph.min-distance",
+                format!("{}", s.min_distance),
+                "must lie in [0, 1) (spacings)",
             ));
         }
         let h = s.h_factor * spacing;

@@ -432,6 +432,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     let mut centre: Vec<(Real, Real, Real, Real)> = vec![(0.0, 0.0, 0.5 * cfg.spacing, 0.0)];
     let mut momentum: Vec<(Real, Real)> = vec![(0.0, 0.0)];
     let (mut dmax, mut dsq, mut fallbacks) = (0.0 as Real, 0.0, 0u64);
+    let mut min_distance = Real::INFINITY;
     let mut progress = Progress::new(steps, show_bar);
     let start = Instant::now();
     for _ in 0..steps {
@@ -447,6 +448,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         dmax = dmax.max(info.density_max);
         dsq += info.density_rms * info.density_rms;
         fallbacks += info.fallbacks as u64;
+        min_distance = min_distance.min(info.min_distance);
         if solver.step.is_multiple_of(every) || solver.step == steps {
             let (v, y) = centreline_mean(&solver);
             let q =
@@ -551,6 +553,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         density_fluctuation_max: dmax,
         density_fluctuation_rms: (dsq / solver.step.max(1) as Real).sqrt(),
         msph_fallbacks: fallbacks,
+        min_particle_distance: min_distance,
         step_limits: cfg.limits,
         eta0_p,
         tau_d,

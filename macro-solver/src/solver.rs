@@ -58,6 +58,23 @@ pub enum SolverError {
         /// The bound.
         bound: Real,
     },
+    /// Two particles came closer than the bound: the particle distribution is collapsing
+    /// into clusters or strings (the failure shifting prevents).
+    #[error(
+        "step {step} (t = {time:.4} τe): fluid particle {particle} is {distance:.3} spacings from its nearest neighbour, below sph.min-distance = {bound}: the particles cluster (switch shifting on or raise sph.shifting)"
+    )]
+    Clustering {
+        /// Step.
+        step: u64,
+        /// Time.
+        time: Real,
+        /// Particle.
+        particle: usize,
+        /// Nearest-neighbour distance (spacings).
+        distance: Real,
+        /// The bound.
+        bound: Real,
+    },
     /// A particle went through a wall.
     #[error(
         "step {step} (t = {time:.4} τe): fluid particle {particle} left the fluid region at ({x:.3}, {y:.3}); the run is unstable"
@@ -108,6 +125,8 @@ pub struct StepInfo {
     pub density_rms: Real,
     /// MSPH systems that fell back to plain SPH (fluid and mirror points).
     pub fallbacks: usize,
+    /// Smallest distance between two particles (fluid–fluid or fluid–wall), in spacings.
+    pub min_distance: Real,
 }
 
 /// Numerical parameters the step needs.
@@ -135,6 +154,8 @@ pub struct Params {
     pub viscous: ViscousOperator,
     /// Density bound.
     pub max_density_deviation: Real,
+    /// Smallest allowed particle distance (spacings).
+    pub min_distance: Real,
     /// Time step.
     pub dt: Real,
     /// Seed.
@@ -157,6 +178,7 @@ impl Params {
             wall_velocity: r.sph.wall_velocity,
             viscous: r.sph.viscous,
             max_density_deviation: r.sph.max_density_deviation,
+            min_distance: r.sph.min_distance,
             dt: c.dt,
             seed: r.seed,
         }
@@ -308,6 +330,24 @@ impl Solver {
                 *v = mass / *r;
             });
         self.check_density(step, time)?;
+        let spacing = self.geom.spacing;
+        let (closest, rmin) = self
+            .nb
+            .sums
+            .par_iter()
+            .enumerate()
+            .map(|(i, s)| (i, s.rmin))
+            .reduce(|| (0, Real::INFINITY), |a, b| if b.1 < a.1 { b } else { a });
+        let min_distance = rmin / spacing;
+        if min_distance < prm.min_distance {
+            return Err(SolverError::Clustering {
+                step,
+                time,
+                particle: closest,
+                distance: min_distance,
+                bound: prm.min_distance,
+            });
+        }
         let (dmax, dsum) = self
             .rho
             .par_iter()
@@ -341,7 +381,6 @@ impl Solver {
             .map(|v| v.norm())
             .reduce(|| 0.0, Real::max);
         let (nb, vol, vel) = (&self.nb, &self.vol, &self.vel_all);
-        let spacing = self.geom.spacing;
         self.msph.inv.resize(nf, None);
         fallbacks += self
             .msph
@@ -481,6 +520,7 @@ impl Solver {
             density_max: dmax,
             density_rms: (dsum / nf as Real).sqrt(),
             fallbacks,
+            min_distance,
         })
     }
 

@@ -85,3 +85,47 @@ fn unstable_run_stops_with_a_clear_message() {
     let log = std::fs::read_to_string(run_dir.join("run.log")).unwrap();
     assert!(log.contains("stopped:"), "{log}");
 }
+
+/// The clustering detector stops a run whose particles come closer than
+/// `sph.min-distance` spacings, naming step, particle and distance, and writes no summary.
+/// Here the bound is set just below the lattice spacing (0.995) in the Newtonian 4:1:4
+/// flow without shifting, so that the first squeeze of the lattice at the contraction
+/// trips it (measured: step 720): this checks the detector and its message; the physical
+/// failure it guards against (particles stringing and clustering behind the contraction
+/// without shifting, paper Fig. 14) needs hundreds of τe of flow.
+#[test]
+fn clustering_stops_the_run() {
+    let dir = scratch("clustering");
+    let cfg = dir.join("c.toml");
+    let text =
+        std::fs::read_to_string(mss_tests::root().join("configs/contraction-newtonian.toml"))
+            .unwrap();
+    let text = text
+        .replace("end = 60.0", "end = 5.0")
+        .replace("average-from = 40.0", "average-from = 4.0")
+        .replace(
+            "[time]",
+            "[sph]\nmin-distance = 0.995\nshifting = 0.0\n\n[time]",
+        );
+    std::fs::write(&cfg, text).unwrap();
+    let run_dir = dir.join("run");
+    let out = mss(
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--out",
+            run_dir.to_str().unwrap(),
+            "--no-progress",
+        ],
+        Duration::from_secs(300),
+    );
+    assert!(!out.status.success(), "the run completed");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("the particles cluster")
+            && err.contains("fluid particle ")
+            && err.contains("step "),
+        "{err}"
+    );
+    assert!(!run_dir.join("summary.json").exists());
+}

@@ -96,3 +96,50 @@ impl Coupling for MultiRate {
         self.inner.shutdown()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::coupling::InProcess;
+    use micro_pool::ModelParams;
+    use micro_pool::models::hookean_dumbbell::DumbbellParams;
+
+    /// With constant κ and k substeps of Δt, one multi-rate update is exactly k plain
+    /// steps (same micro step ids, so the same random numbers): σ held over window j
+    /// equals the plain σ after step 5j + 4.
+    #[test]
+    fn window_of_k_substeps_equals_k_plain_steps() {
+        let p = ModelParams::HookeanDumbbell(DumbbellParams {
+            lambda: 1.0,
+            g: 1.0,
+            chains: 20,
+        });
+        let n = 3;
+        let mut kap = vec![Mat3::zeros(); n];
+        kap.iter_mut().for_each(|k| k[(0, 1)] = 0.7);
+        let (mut plain, mut multi) = (
+            InProcess::new(&p, n, 9).unwrap(),
+            MultiRate::new(Box::new(InProcess::new(&p, n, 9).unwrap()), 5, 5, n),
+        );
+        let (mut sp, mut sm) = (vec![Mat3::zeros(); n], vec![Mat3::zeros(); n]);
+        let mut plain_hist = Vec::new();
+        let mut multi_hist = Vec::new();
+        for step in 0..20u64 {
+            let ctx = StepCtx {
+                step,
+                time: step as Real * 0.01,
+                dt: 0.01,
+                seed: 9,
+            };
+            plain.step(&ctx, &kap, &mut sp).unwrap();
+            multi.step(&ctx, &kap, &mut sm).unwrap();
+            plain_hist.push(sp.clone());
+            multi_hist.push(sm.clone());
+        }
+        for j in 0..4 {
+            for s in 5 * j..5 * j + 5 {
+                assert_eq!(multi_hist[s], plain_hist[5 * j + 4], "window {j}, step {s}");
+            }
+        }
+    }
+}

@@ -80,6 +80,8 @@ pub struct Summary {
     pub density_fluctuation_rms: Real,
     /// MSPH systems that fell back to plain SPH, summed over steps.
     pub msph_fallbacks: u64,
+    /// Smallest particle distance seen over the run (spacings).
+    pub min_particle_distance: Real,
     /// The time-step limits of SPEC §2.1.
     pub step_limits: StepLimits,
     /// η0(p) of the micro model (σe τe).

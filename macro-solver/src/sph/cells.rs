@@ -111,6 +111,8 @@ pub struct PairSums {
     pub n: u32,
     /// Σ_j −d/|d|³ over neighbours at r > 0 (Xu's shifting direction before r̄²).
     pub push: Vec2,
+    /// Smallest |d| over neighbours at r > 0 (∞ without any).
+    pub rmin: Real,
 }
 
 /// Neighbour table of a set of query points: for each, the points within the kernel
@@ -185,7 +187,10 @@ impl Neighbours {
                 .map(|((((((count, sums), js), ds), ws), fws), q)| {
                     let mut k = 0usize;
                     let mut found = 0usize;
-                    let mut acc = PairSums::default();
+                    let mut acc = PairSums {
+                        rmin: Real::INFINITY,
+                        ..PairSums::default()
+                    };
                     cells.for_each_near(points, *q, |j, d| {
                         if j >= limit {
                             return;
@@ -205,6 +210,7 @@ impl Neighbours {
                                     acc.r += r;
                                     acc.n += 1;
                                     acc.push -= d / (dd * r);
+                                    acc.rmin = acc.rmin.min(r);
                                 }
                                 k += 1;
                             }
