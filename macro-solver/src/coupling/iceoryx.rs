@@ -476,7 +476,11 @@ impl IceoryxPool {
                 return Ok(());
             }
             self.check_children(None)?;
-            if start.elapsed() > opts.register_timeout {
+            // The timeout bounds registration only: building a model (a slip-link
+            // equilibration of 10⁹ chain-steps) may take minutes after it, while dead
+            // workers are still caught by check_children.
+            let all_registered = self.slots.iter().all(|s| s.registered);
+            if !all_registered && start.elapsed() > opts.register_timeout {
                 let n = self.slots.iter().filter(|s| s.registered).count();
                 let ready = self.slots.iter().filter(|s| s.ready).count();
                 let hint = if external {

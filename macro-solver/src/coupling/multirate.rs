@@ -60,7 +60,7 @@ impl Coupling for MultiRate {
             *s += k;
         }
         self.count += 1;
-        if ctx.step % self.every == 0 {
+        if ctx.step.is_multiple_of(self.every) {
             // κ averaged over the steps since the last update (just κ_0 at the start).
             let n = self.count as Real;
             let avg: Vec<Mat3> = self.sum.iter().map(|s| s / n).collect();
@@ -136,10 +136,8 @@ mod tests {
             plain_hist.push(sp.clone());
             multi_hist.push(sm.clone());
         }
-        for j in 0..4 {
-            for s in 5 * j..5 * j + 5 {
-                assert_eq!(multi_hist[s], plain_hist[5 * j + 4], "window {j}, step {s}");
-            }
+        for (s, held) in multi_hist.iter().enumerate() {
+            assert_eq!(held, &plain_hist[s / 5 * 5 + 4], "step {s}");
         }
     }
 }
