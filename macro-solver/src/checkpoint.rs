@@ -81,6 +81,8 @@ pub struct MacroState {
     pub v: Vec<Vec2>,
     /// The run loop's accumulators.
     pub acc: crate::run::Accumulators,
+    /// What the coupling keeps on the macro side (multi-rate windows), encoded.
+    pub coupling_state: Option<Vec<u8>>,
     /// The micro state files.
     pub micro: Vec<MicroFile>,
 }

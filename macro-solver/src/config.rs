@@ -83,6 +83,9 @@ pub struct RawConfig {
     /// Scheduled model swaps (`[[swap]]` tables), in time order.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub swap: Vec<SwapConfig>,
+    /// How often the micro side is advanced (multi-rate stepping).
+    #[serde(default)]
+    pub coupling: CouplingConfig,
 }
 
 /// The `[checkpoint]` table.
@@ -181,6 +184,26 @@ pub fn model_from_table(name: &str, table: &toml::Table) -> Result<ModelParams, 
     Ok(p)
 }
 
+/// Multi-rate stepping: the micro model advances every `micro-every` macro steps, over
+/// `micro-every` Δt in `micro-substeps` substeps, under κ averaged over those steps.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct CouplingConfig {
+    /// Macro steps per micro update k, in [1, 1000].
+    pub micro_every: u64,
+    /// Micro substeps per update m, in [1, k].
+    pub micro_substeps: u64,
+}
+
+impl Default for CouplingConfig {
+    fn default() -> Self {
+        CouplingConfig {
+            micro_every: 1,
+            micro_substeps: 1,
+        }
+    }
+}
+
 fn default_seed() -> u64 {
     1
 }
@@ -262,6 +285,8 @@ pub struct SphConfig {
     pub viscous: ViscousOperator,
     /// Stop when |ρ − 1| of any particle exceeds this, in (0, 0.5].
     pub max_density_deviation: Real,
+    /// Stop when two particles come closer than this (spacings), in [0, 1).
+    pub min_distance: Real,
 }
 
 impl Default for SphConfig {
@@ -274,6 +299,7 @@ impl Default for SphConfig {
             wall_velocity: WallVelocity::Msph,
             viscous: ViscousOperator::Morris,
             max_density_deviation: 0.05,
+            min_distance: 0.2,
         }
     }
 }
@@ -595,6 +621,13 @@ impl Config {
                 "must lie in (0, 0.5]",
             ));
         }
+        if !(0.0..1.0).contains(&s.min_distance) {
+            return Err(range(
+                "sph.min-distance",
+                format!("{}", s.min_distance),
+                "must lie in [0, 1) (spacings)",
+            ));
+        }
         let h = s.h_factor * spacing;
         if g.length < 3.0 * 2.0 * h - 1e-12 {
             return Err(range(
@@ -640,6 +673,21 @@ impl Config {
                 "time.output-interval",
                 format!("{}", t.output_interval),
                 "must be at least one time step",
+            ));
+        }
+        let cp = &raw.coupling;
+        if !(1..=1000).contains(&cp.micro_every) {
+            return Err(range(
+                "coupling.micro-every",
+                cp.micro_every.to_string(),
+                "must be an integer in [1, 1000]",
+            ));
+        }
+        if !(1..=cp.micro_every).contains(&cp.micro_substeps) {
+            return Err(range(
+                "coupling.micro-substeps",
+                cp.micro_substeps.to_string(),
+                "must be an integer in [1, coupling.micro-every]",
             ));
         }
         let a = &raw.analysis;

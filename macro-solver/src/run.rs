@@ -178,7 +178,8 @@ pub fn analytic(cfg: &Config) -> Option<Startup> {
 /// Build the coupling backend for model `params` (epoch `epoch`); worker pools keep their
 /// run files (run.json, model files, worker logs) in `out`. With `restore` the micro
 /// state starts from those state files, else from the model's initial state. A Newtonian
-/// model never starts workers.
+/// model never starts workers. `rate` (the config's `[coupling]`) may make it multi-rate.
+#[allow(clippy::too_many_arguments)]
 pub fn build_coupling(
     params: &ModelParams,
     fluid: usize,
@@ -187,6 +188,7 @@ pub fn build_coupling(
     out: &Path,
     epoch: u32,
     restore: Option<Restore>,
+    rate: &crate::config::CouplingConfig,
 ) -> anyhow::Result<Box<dyn Coupling>> {
     use crate::coupling::{IceoryxPool, PoolOptions, WorkerSource};
     let newtonian = matches!(params, ModelParams::Newtonian(_));
@@ -200,7 +202,7 @@ pub fn build_coupling(
         }),
         Backend::ExternalWorkers(k) => Some(WorkerSource::External { count: *k }),
     };
-    Ok(match (workers, restore) {
+    let inner: Box<dyn Coupling> = match (workers, restore) {
         (None, None) => Box::new(InProcess::new(params, fluid, seed)?),
         (None, Some(r)) => Box::new(InProcess::restore(params, fluid, seed, out, r)?),
         (Some(source), restore) => {
@@ -210,6 +212,16 @@ pub fn build_coupling(
             opts.restore = restore;
             Box::new(IceoryxPool::launch(params, fluid, seed, opts)?)
         }
+    };
+    Ok(if rate.micro_every > 1 || rate.micro_substeps > 1 {
+        Box::new(crate::coupling::MultiRate::new(
+            inner,
+            rate.micro_every,
+            rate.micro_substeps,
+            fluid,
+        ))
+    } else {
+        inner
     })
 }
 
@@ -220,7 +232,16 @@ pub fn coupling(
     backend: &Backend,
     out: &Path,
 ) -> anyhow::Result<Box<dyn Coupling>> {
-    build_coupling(&cfg.raw.model, fluid, cfg.raw.seed, backend, out, 0, None)
+    build_coupling(
+        &cfg.raw.model,
+        fluid,
+        cfg.raw.seed,
+        backend,
+        out,
+        0,
+        None,
+        &cfg.raw.coupling,
+    )
 }
 
 fn create_dir(dir: &Path) -> anyhow::Result<()> {
@@ -387,6 +408,10 @@ pub struct Accumulators {
     pub epochs: Vec<EpochRecord>,
     /// Wall time of the sessions before this one (s).
     pub wall_seconds: Real,
+    /// (t, total x-momentum) every few steps.
+    pub momentum: Vec<(Real, Real)>,
+    /// Smallest particle distance seen (spacings).
+    pub min_distance: Real,
 }
 
 struct Progress {
@@ -676,8 +701,13 @@ impl Run {
         self.acc.dmax = self.acc.dmax.max(info.density_max);
         self.acc.dsq += info.density_rms * info.density_rms;
         self.acc.fallbacks += info.fallbacks as u64;
+        self.acc.min_distance = self.acc.min_distance.min(info.min_distance);
         let solver = &self.solver;
         if solver.step.is_multiple_of(self.every) || solver.step == self.steps {
+            self.acc.momentum.push((
+                solver.time,
+                solver.mass * solver.v.iter().map(|u| u.x).sum::<Real>(),
+            ));
             let (v, y) = centreline_mean(solver);
             let q =
                 profiles::flow_rate((0..nf).map(|i| solver.volume(i)), &solver.v, solver.geom.lx);
@@ -744,6 +774,7 @@ impl Run {
             x: s.x.clone(),
             v: s.v.clone(),
             acc,
+            coupling_state: self.coupling.macro_side(),
             micro: Vec::new(),
         })
     }
@@ -875,7 +906,9 @@ impl Run {
                 step: ms.step,
                 epoch: ms.epoch,
             }),
+            &self.cfg.raw.coupling,
         )?;
+        self.carry(&ms.coupling_state)?;
         self.log_coupling_notes();
         self.solver.x = ms.x;
         self.solver.v = ms.v;
@@ -898,6 +931,14 @@ impl Run {
         }
         self.log
             .line(&format!("micro: {}", self.coupling.describe()));
+        Ok(())
+    }
+
+    /// Give the new coupling what the old one (or the checkpoint) kept on the macro side.
+    fn carry(&mut self, side: &Option<Vec<u8>>) -> anyhow::Result<()> {
+        if let Some(b) = side {
+            self.coupling.set_macro_side(b)?;
+        }
         Ok(())
     }
 
@@ -984,6 +1025,7 @@ impl Run {
             |_, _| Ok(()),
         )
         .map_err(write_failure)?;
+        let side = self.coupling.macro_side();
         self.coupling.shutdown().ok();
         let epoch = old_epoch + 1;
         let file = self.out.join(protocol::model_file_name(epoch));
@@ -1006,6 +1048,7 @@ impl Run {
                 step,
                 epoch: old_epoch,
             }),
+            &self.cfg.raw.coupling,
         );
         let _ = std::fs::remove_dir_all(&dir);
         let coupling = match built {
@@ -1025,8 +1068,10 @@ impl Run {
                         step,
                         epoch: old_epoch,
                     }),
+                    &self.cfg.raw.coupling,
                 )
                 .context("restarting the old model after a failed swap")?;
+                self.carry(&side)?;
                 return Err(Failure::from(e.context(format!(
                     "swap from {old_kind} to {} at step {step} failed; the run goes on with {old_kind}",
                     new.kind()
@@ -1034,6 +1079,7 @@ impl Run {
             }
         };
         self.coupling = coupling;
+        self.carry(&side)?;
         self.log_coupling_notes();
         self.params = new;
         self.epoch = epoch;
@@ -1061,6 +1107,7 @@ impl Run {
         self.checkpoint("before the resize")?;
         let (step, epoch) = (self.solver.step, self.epoch);
         let (old_w, old_e) = (self.workers_flag, self.external_flag);
+        let side = self.coupling.macro_side();
         self.coupling.shutdown().ok();
         self.workers_flag = Some(n);
         self.external_flag = None;
@@ -1078,8 +1125,12 @@ impl Run {
             &self.out,
             epoch,
             restore,
+            &self.cfg.raw.coupling,
         ) {
-            Ok(c) => self.coupling = c,
+            Ok(c) => {
+                self.coupling = c;
+                self.carry(&side)?;
+            }
             Err(e) => {
                 self.workers_flag = old_w;
                 self.external_flag = old_e;
@@ -1091,8 +1142,10 @@ impl Run {
                     &self.out,
                     epoch,
                     restore,
+                    &self.cfg.raw.coupling,
                 )
                 .context("restarting the old pool after a failed resize")?;
+                self.carry(&side)?;
                 return Err(Failure::from(
                     e.context(format!("resize to {n} workers at step {step} failed")),
                 ));
@@ -1308,13 +1361,43 @@ impl Run {
             })
         });
 
-        let (probes, flow_avg, samples) = match &acc.analysis {
+        let (probes, extremes, flow_avg, samples) = match &acc.analysis {
             Some(a) => {
-                let t = a.write(out)?;
-                (t, Some(crate::analysis::mean_se(&a.flow)), a.samples)
+                let (t, e) = a.write(out)?;
+                (t, e, Some(crate::analysis::mean_se(&a.flow)), a.samples)
             }
-            None => (Vec::new(), None, 0),
+            None => (Vec::new(), Vec::new(), None, 0),
         };
+        let chains = match &self.params {
+            ModelParams::SlipLink(p) => p.chains,
+            ModelParams::HookeanDumbbell(p) => p.chains,
+            _ => 0,
+        };
+        // Momentum balance: the rate of change of the total x-momentum over the last 10 %
+        // of the run (least-squares slope) relative to the body force on the fluid, M F/C1
+        // in these units. 0 when the walls carry the whole body force (steady), 1 for
+        // free fall.
+        let body = solver.mass * nf as Real * cfg.raw.physics.force[0] / cfg.raw.physics.c1;
+        let momentum_imbalance = (body != 0.0).then(|| {
+            let t_end = solver.time;
+            let tail: Vec<(Real, Real)> = acc
+                .momentum
+                .iter()
+                .copied()
+                .filter(|m| m.0 >= 0.9 * t_end)
+                .collect();
+            let n = tail.len() as Real;
+            if n < 2.0 {
+                return Real::NAN;
+            }
+            let (mt, mp) = (
+                tail.iter().map(|m| m.0).sum::<Real>() / n,
+                tail.iter().map(|m| m.1).sum::<Real>() / n,
+            );
+            let num: Real = tail.iter().map(|m| (m.0 - mt) * (m.1 - mp)).sum();
+            let den: Real = tail.iter().map(|m| (m.0 - mt).powi(2)).sum();
+            (num / den) / body
+        });
         let summary = Summary {
             scene: cfg.name().to_string(),
             model: self.coupling.model().to_string(),
@@ -1329,6 +1412,7 @@ impl Run {
             density_fluctuation_max: dmax,
             density_fluctuation_rms: (acc.dsq / solver.step.max(1) as Real).sqrt(),
             msph_fallbacks: acc.fallbacks,
+            min_particle_distance: acc.min_distance,
             step_limits: cfg.limits,
             eta0_p: solver.eta0_p,
             tau_d: self.tau_d,
@@ -1341,6 +1425,11 @@ impl Run {
             average_window: cfg.window(),
             average_samples: samples,
             probes,
+            extremes,
+            chains_per_particle: chains,
+            momentum_imbalance,
+            mean_density: solver.rho.iter().sum::<Real>() / nf as Real,
+            chain_steps_per_second: (chains as Real * nf as Real * solver.step as Real) / wall,
             centreline_max: acc
                 .last_line
                 .iter()
@@ -1356,6 +1445,16 @@ impl Run {
             out.join("summary.json"),
             serde_json::to_string_pretty(&summary)?,
         )?;
+        if acc.analysis.is_some() && cfg.raw.geometry.kind == GeometryKind::Contraction {
+            match crate::figures::plot(out, None) {
+                Ok(files) => self.log.line(&format!(
+                    "{} figures in {}",
+                    files.len(),
+                    out.join("figures").display()
+                )),
+                Err(e) => self.log.line(&format!("figures not drawn: {e:#}")),
+            }
+        }
         self.log.line(&format!(
             "done: {} steps in {wall:.2} s ({:.3} M particle-steps/s), max |ρ−1| = {:.3e}{}",
             solver.step,
@@ -1415,6 +1514,11 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     let eta0_p = coupling.eta0();
     let tau_d = coupling.relaxation_times().tau_d;
     write_vtu(&out.join("walls.vtu"), "walls", &geom.wall, vec![])?;
+    let walls_csv: String = std::iter::once("x,y".to_string())
+        .chain(geom.wall.iter().map(|w| format!("{},{}", w.x, w.y)))
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(out.join("walls.csv"), walls_csv + "\n")?;
     let solver = Solver::new(Params::from_config(cfg), geom, cfg.h, eta0_p);
     let (prof, line) = open_outputs(out, None)?;
     let steps = cfg.steps();
@@ -1440,6 +1544,8 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
             model: cfg.raw.model.kind().to_string(),
         }],
         wall_seconds: 0.0,
+        momentum: vec![(0.0, 0.0)],
+        min_distance: Real::INFINITY,
     };
     let mut r = Run {
         cfg: cfg.clone(),
@@ -1583,6 +1689,8 @@ pub fn resume(run_dir: &Path, opts: &ResumeOptions) -> anyhow::Result<Summary> {
             swaps_done: 0,
             epochs: Vec::new(),
             wall_seconds: 0.0,
+            momentum: Vec::new(),
+            min_distance: Real::INFINITY,
         },
         prof,
         line,

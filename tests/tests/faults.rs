@@ -25,7 +25,7 @@ fn options(prefix: &str, run_dir: &Path, count: usize) -> PoolOptions {
 }
 
 fn scene(dir: &Path, end: f64, extra: &str) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/quickstart.toml")).unwrap();
+    let text = std::fs::read_to_string(root().join("configs/startup-oldroyd-b.toml")).unwrap();
     let p = dir.join("q.toml");
     std::fs::write(
         &p,

@@ -6,10 +6,10 @@ use mss_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 
-/// The quickstart scene (Oldroyd-B channel, 480 fluid particles) run to `end` τe, with a
+/// The Oldroyd-B start-up scene (configs/startup-oldroyd-b.toml, 480 fluid particles) run to `end` τe, with a
 /// checkpoint every `every` steps and `extra` TOML appended.
 fn scene(dir: &Path, name: &str, end: f64, every: u64, extra: &str) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/quickstart.toml")).unwrap();
+    let text = std::fs::read_to_string(root().join("configs/startup-oldroyd-b.toml")).unwrap();
     let text = text.replace("end = 30.0", &format!("end = {end}"));
     let p = dir.join(format!("{name}.toml"));
     std::fs::write(
@@ -140,7 +140,7 @@ fn sigint_stops_with_a_checkpoint_and_resume_skips_a_corrupt_one() {
         );
         let log = std::fs::read_to_string(out.join("run.log")).unwrap();
         assert!(
-            log.contains("resuming scene quickstart from the checkpoint at step 800"),
+            log.contains("resuming scene startup-oldroyd-b from the checkpoint at step 800"),
             "{log}"
         );
         assert_same_outputs(&refd, &out, "SIGINT + resume past a corrupt checkpoint");
@@ -388,5 +388,38 @@ fn commands_resize_and_swap_a_running_run_without_changing_its_results() {
         assert_eq!(summary["epochs"].as_array().unwrap().len(), 2);
         assert_same_outputs(&refd, &out, "resized and swapped by commands");
         assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}
+
+/// Multi-rate coupling (`[coupling] micro-every = 4`): checkpoints fall inside micro
+/// windows (every 501 steps, and wherever SIGINT lands), and carry the window's κ sum
+/// and held σ(p), so the resumed run still matches the unbroken one bit for bit.
+#[test]
+fn multi_rate_windows_survive_an_interrupt_and_resume() {
+    watchdog("multi-rate resume", || {
+        let prefix = unique_prefix("rmulti");
+        let dir = TempDir::new("rmulti");
+        let config = scene(
+            dir.path(),
+            "q",
+            12.0,
+            501,
+            "[coupling]\nmicro-every = 4\nmicro-substeps = 2\n",
+        );
+        let refd = dir.path().join("ref");
+        reference(&prefix, &config, &refd);
+        let out = dir.path().join("run");
+        let mut child = spawn(mss_run(&prefix, &config, &out, &["--workers", "0"]));
+        wait_for_text(
+            &out.join("run.log"),
+            "checkpoint (scheduled) at step 1002",
+            &mut child,
+        );
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        signal(child.id(), libc::SIGINT);
+        let o = finish(child, "interrupted multi-rate run");
+        assert_eq!(o.status.code(), Some(130));
+        ok(&resume(&prefix, &out, &["--workers", "2"]), "mss resume");
+        assert_same_outputs(&refd, &out, "multi-rate, interrupted and resumed");
     })
 }

@@ -7,7 +7,7 @@ use mss_tests::*;
 use std::path::{Path, PathBuf};
 
 fn scene(dir: &Path, name: &str, model: &str, end: f64, swaps: &str) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("configs/quickstart.toml")).unwrap();
+    let text = std::fs::read_to_string(root().join("configs/startup-oldroyd-b.toml")).unwrap();
     let mut text = text.replace("end = 30.0", &format!("end = {end}"));
     if model != "oldroyd-b" {
         text = text

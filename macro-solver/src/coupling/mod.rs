@@ -6,9 +6,11 @@
 
 pub mod iceoryx;
 mod inprocess;
+mod multirate;
 
 pub use iceoryx::{IceoryxPool, PoolOptions, WorkerInfo, WorkerSource};
 pub use inprocess::InProcess;
+pub use multirate::MultiRate;
 
 use micro_pool::handover::Written;
 use micro_pool::math::{Mat3, Real};
@@ -106,6 +108,19 @@ pub trait Coupling {
     /// Things worth a log line that happened since the last call (a refused worker).
     fn notes(&mut self) -> Vec<String> {
         Vec::new()
+    }
+
+    /// What the coupling keeps on the macro side between steps (multi-rate: the κ sum of
+    /// the window and the held σ(p)), encoded, for checkpoints and handovers; `None` when
+    /// it keeps nothing.
+    fn macro_side(&self) -> Option<Vec<u8>> {
+        None
+    }
+
+    /// Take back what [`Self::macro_side`] gave (from a checkpoint or the coupling
+    /// before a swap or resize).
+    fn set_macro_side(&mut self, _bytes: &[u8]) -> Result<(), CouplingError> {
+        Ok(())
     }
 
     /// Stop the backend (workers exit); called once at the end of a run.

@@ -506,7 +506,14 @@ impl Worker {
             kappa: vec![Mat3::zeros(); count],
             sigma: vec![Mat3::zeros(); count],
             diag: vec![Diagnostics::default(); count],
-            next_step: msg.step,
+            // The first κ may come at any step ≥ this one. From state files `step` names
+            // the files (a macro step), while a multi-rate macro sends micro step ids: any
+            // first step goes (the pool's services are new, no stale sample is in them).
+            next_step: if place == StatePlace::Initial {
+                msg.step
+            } else {
+                0
+            },
             started: false,
         });
         self.say(&format!(
