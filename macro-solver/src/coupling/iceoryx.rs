@@ -498,9 +498,7 @@ impl IceoryxPool {
                     self.run_dir.display()
                 )));
             }
-            self.wake_me
-                .timed_wait(|_| {}, TICK)
-                .map_err(iox("wait for workers"))?;
+            handle_wait(&self.node, self.wake_me.timed_wait(|_| {}, TICK))?;
         }
     }
 
@@ -655,9 +653,11 @@ impl IceoryxPool {
                 return Ok(());
             }
             let mut dead = false;
-            self.wake_me
-                .timed_wait(|e| dead |= e.id == EVENT_DEAD, TICK)
-                .map_err(iox("wait for workers"))?;
+            handle_wait(
+                &self.node,
+                self.wake_me
+                    .timed_wait(|e| dead |= e.id == EVENT_DEAD, TICK),
+            )?;
             if done(self)? {
                 return Ok(());
             }
@@ -790,9 +790,7 @@ impl IceoryxPool {
             if acked.iter().all(|a| *a) {
                 return Ok(());
             }
-            self.wake_me
-                .timed_wait(|_| {}, TICK)
-                .map_err(iox("wait for workers"))?;
+            handle_wait(&self.node, self.wake_me.timed_wait(|_| {}, TICK))?;
             self.check_children(Some(step))?;
             if start.elapsed() > self.step_timeout {
                 return Err(self.fail(format!(
@@ -1038,5 +1036,27 @@ mod tests {
             );
             assert!(hi - lo <= 1);
         }
+    }
+}
+
+/// The outcome of a tick's wait for the workers' events. A signal interrupts the wait
+/// (`InterruptSignal`): SIGINT/SIGTERM stop the run; any other signal (SIGCONT after a
+/// stop, SIGCHLD from a worker, SIGWINCH) only woke us and the wait goes on. Dead
+/// workers are found by the callers' checks, not here.
+fn handle_wait(
+    node: &Node<Ipc>,
+    result: Result<u64, iceoryx2::port::listener::ListenerWaitError>,
+) -> Result<(), CouplingError> {
+    match result {
+        Ok(_) => Ok(()),
+        Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
+            match node.wait(Duration::ZERO) {
+                Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) => Err(err(
+                    "interrupted (SIGINT or SIGTERM) while waiting for the workers".to_string(),
+                )),
+                _ => Ok(()),
+            }
+        }
+        Err(e) => Err(err(format!("iceoryx2: wait for workers: {e:?}"))),
     }
 }

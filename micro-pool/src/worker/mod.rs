@@ -304,12 +304,15 @@ impl Worker {
                     CallbackProgression::Continue
                 })
                 .map_err(iox("wait"))?;
-            if matches!(
-                r,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) {
+            // `Interrupt` is any signal that cut the wait short (SIGCONT after a stop,
+            // SIGCHLD, SIGWINCH): go on; SIGINT/SIGTERM show up as `TerminationRequest`
+            // on this or the next wait.
+            if r == WaitSetRunResult::TerminationRequest {
                 self.say("terminated by signal");
                 return Ok(WorkerExit::Terminated);
+            }
+            if r == WaitSetRunResult::Interrupt {
+                continue;
             }
             let mut macro_died = false;
             if woke {
