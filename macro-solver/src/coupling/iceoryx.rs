@@ -1016,6 +1016,28 @@ impl Drop for IceoryxPool {
     }
 }
 
+/// The outcome of a tick's wait for the workers' events. A signal interrupts the wait
+/// (`InterruptSignal`): SIGINT/SIGTERM stop the run; any other signal (SIGCONT after a
+/// stop, SIGCHLD from a worker, SIGWINCH) only woke us and the wait goes on. Dead
+/// workers are found by the callers' checks, not here.
+fn handle_wait(
+    node: &Node<Ipc>,
+    result: Result<u64, iceoryx2::port::listener::ListenerWaitError>,
+) -> Result<(), CouplingError> {
+    match result {
+        Ok(_) => Ok(()),
+        Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
+            match node.wait(Duration::ZERO) {
+                Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) => Err(err(
+                    "interrupted (SIGINT or SIGTERM) while waiting for the workers".to_string(),
+                )),
+                _ => Ok(()),
+            }
+        }
+        Err(e) => Err(err(format!("iceoryx2: wait for workers: {e:?}"))),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1036,27 +1058,5 @@ mod tests {
             );
             assert!(hi - lo <= 1);
         }
-    }
-}
-
-/// The outcome of a tick's wait for the workers' events. A signal interrupts the wait
-/// (`InterruptSignal`): SIGINT/SIGTERM stop the run; any other signal (SIGCONT after a
-/// stop, SIGCHLD from a worker, SIGWINCH) only woke us and the wait goes on. Dead
-/// workers are found by the callers' checks, not here.
-fn handle_wait(
-    node: &Node<Ipc>,
-    result: Result<u64, iceoryx2::port::listener::ListenerWaitError>,
-) -> Result<(), CouplingError> {
-    match result {
-        Ok(_) => Ok(()),
-        Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
-            match node.wait(Duration::ZERO) {
-                Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) => Err(err(
-                    "interrupted (SIGINT or SIGTERM) while waiting for the workers".to_string(),
-                )),
-                _ => Ok(()),
-            }
-        }
-        Err(e) => Err(err(format!("iceoryx2: wait for workers: {e:?}"))),
     }
 }
