@@ -568,9 +568,7 @@ impl IceoryxPool {
                     self.run_dir.display()
                 )));
             }
-            self.wake_me
-                .timed_wait(|_| {}, TICK)
-                .map_err(iox("wait for workers"))?;
+            handle_wait(&self.node, self.wake_me.timed_wait(|_| {}, TICK))?;
         }
     }
 
@@ -765,9 +763,11 @@ impl IceoryxPool {
                 return Ok(());
             }
             let mut dead = false;
-            self.wake_me
-                .timed_wait(|e| dead |= e.id == EVENT_DEAD, TICK)
-                .map_err(iox("wait for workers"))?;
+            handle_wait(
+                &self.node,
+                self.wake_me
+                    .timed_wait(|e| dead |= e.id == EVENT_DEAD, TICK),
+            )?;
             if done(self)? {
                 return Ok(());
             }
@@ -911,9 +911,7 @@ impl IceoryxPool {
             if acked.iter().all(|a| a.is_some()) {
                 return Ok(acked.into_iter().map(|a| a.expect("all acked")).collect());
             }
-            self.wake_me
-                .timed_wait(|_| {}, TICK)
-                .map_err(iox("wait for workers"))?;
+            handle_wait(&self.node, self.wake_me.timed_wait(|_| {}, TICK))?;
             self.check_children(Some(step))?;
             if start.elapsed() > self.step_timeout {
                 return Err(self.lost(format!(
@@ -1145,6 +1143,28 @@ impl Drop for IceoryxPool {
     fn drop(&mut self) {
         // No orphans: whatever ended the run, the workers are told to stop and reaped.
         self.shutdown_impl();
+    }
+}
+
+/// The outcome of a tick's wait for the workers' events. A signal interrupts the wait
+/// (`InterruptSignal`): SIGINT/SIGTERM stop the run; any other signal (SIGCONT after a
+/// stop, SIGCHLD from a worker, SIGWINCH) only woke us and the wait goes on. Dead
+/// workers are found by the callers' checks, not here.
+fn handle_wait(
+    node: &Node<Ipc>,
+    result: Result<u64, iceoryx2::port::listener::ListenerWaitError>,
+) -> Result<(), CouplingError> {
+    match result {
+        Ok(_) => Ok(()),
+        Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {
+            match node.wait(Duration::ZERO) {
+                Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) => Err(err(
+                    "interrupted (SIGINT or SIGTERM) while waiting for the workers".to_string(),
+                )),
+                _ => Ok(()),
+            }
+        }
+        Err(e) => Err(err(format!("iceoryx2: wait for workers: {e:?}"))),
     }
 }
 
