@@ -16,6 +16,7 @@ pub mod figures;
 pub mod geometry;
 pub mod nprofile;
 pub mod output;
+pub mod pareto;
 pub mod plot;
 pub mod project;
 pub mod report;

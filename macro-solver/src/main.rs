@@ -102,6 +102,24 @@ enum Command {
         #[arg(long, default_value = "runs/project")]
         out: PathBuf,
     },
+    /// Speed against accuracy: run a scene in variants (multi-rate k, chains, common random
+    /// numbers, Rolie-Poly stand-in), time them, compare with a reference, chart the front.
+    Pareto {
+        /// Scene config (TOML) with a chain model.
+        config: PathBuf,
+        /// Variants (`-`-joined tokens: ref, k<N>, np<N>, crn, seed<N>, rp); default: ref seed2 k2 k5 k10 k20 k10-crn k10-np50 k10-np50-crn rp.
+        #[arg(long = "variant", value_name = "V")]
+        variants: Vec<String>,
+        /// A finished run to compare with (default: the first variant).
+        #[arg(long, value_name = "RUN_DIR")]
+        reference: Option<PathBuf>,
+        /// Micro workers per run (default as for `mss run`).
+        #[arg(long)]
+        workers: Option<usize>,
+        /// Where the runs, pareto.csv and pareto.png go.
+        #[arg(long, default_value = "runs/pareto")]
+        out: PathBuf,
+    },
     /// Benchmarks that print figures.
     #[command(subcommand)]
     Bench(macro_solver::bench::BenchCommand),
@@ -281,6 +299,40 @@ fn main_inner() -> anyhow::Result<()> {
                 h(p.equilibration_seconds),
                 h(p.flow_seconds + p.equilibration_seconds)
             );
+        }
+        Command::Pareto {
+            config,
+            variants,
+            reference,
+            workers,
+            out,
+        } => {
+            let text = std::fs::read_to_string(&config)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
+            let variants = if variants.is_empty() {
+                macro_solver::pareto::default_variants()
+            } else {
+                variants
+            };
+            let file = config.display().to_string();
+            let rows = macro_solver::pareto::sweep(
+                &text,
+                &file,
+                &variants,
+                reference.as_deref(),
+                workers,
+                &out,
+            )?;
+            let refdir = reference.unwrap_or_else(|| rows[0].dir.clone());
+            let csv = macro_solver::pareto::csv(&rows, &refdir);
+            std::fs::write(out.join("pareto.csv"), &csv)?;
+            macro_solver::pareto::png(
+                &rows,
+                &out.join("pareto.png"),
+                &format!("{file}: error against wall time"),
+            )?;
+            print!("{csv}");
+            println!("wrote {0}/pareto.csv and {0}/pareto.png", out.display());
         }
         Command::Bench(b) => macro_solver::bench::run(b)?,
         Command::Rheo(r) => macro_solver::cli_rheo::run(r)?,

@@ -136,6 +136,14 @@ pub struct SlipLinkParams {
     /// [`equilibration`]); without it the model starts from the initial state.
     #[serde(default)]
     pub equilibration: Option<equilibration::Equilibration>,
+    /// Variance reduction by common random numbers (as Brownian configuration fields do):
+    /// every particle starts from the same equilibrated ensemble and draws, at step n,
+    /// the same stream (that of particle 0). Particles with the same flow history then
+    /// carry the same chains, so the noise of σ(p) is correlated in space and its
+    /// gradient, which drives the flow, is far less noisy; the ensemble mean keeps the
+    /// statistical error of one particle's Np chains (issue 7). Default false.
+    #[serde(default)]
+    pub common_streams: bool,
 }
 
 fn default_a_create() -> Real {
@@ -190,6 +198,7 @@ impl SlipLinkParams {
             eta0: None,
             tau_d: None,
             equilibration: None,
+            common_streams: false,
         }
     }
 
@@ -490,6 +499,12 @@ impl SlipLink {
     }
 
     fn initial(params: &SlipLinkParams, first: usize, count: usize, seed: u64) -> Vec<Ensemble> {
+        if params.common_streams && count > 0 {
+            let mut own = params.clone();
+            own.common_streams = false;
+            let one = Self::initial(&own, 0, 1, seed).remove(0);
+            return vec![one; count];
+        }
         if let Some(eq) = &params.equilibration {
             return equilibration::equilibrated(params, eq, first, count, seed);
         }
@@ -608,6 +623,7 @@ impl MicroModel for SlipLink {
     ) -> Result<(), MicroError> {
         check_shapes(self.ens.len(), kappa, sigma)?;
         let (first, seed, k) = (self.first, self.seed, self.consts);
+        let common = self.params.common_streams;
         self.ens
             .par_iter_mut()
             .zip(kappa.par_iter().zip(sigma.par_iter_mut()))
@@ -628,7 +644,8 @@ impl MicroModel for SlipLink {
                 } else {
                     Mat3::identity()
                 };
-                let mut rng = stream(seed, DOMAIN_STEP, particle as u64, ctx.step);
+                let key = if common { 0 } else { particle as u64 };
+                let mut rng = stream(seed, DOMAIN_STEP, key, ctx.step);
                 *s = e.step(&ef, moved, ctx.dt, &k, &mut rng);
                 if !s.iter().all(|x| x.is_finite()) {
                     return Err(MicroError::NonFinite {

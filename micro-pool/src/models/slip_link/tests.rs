@@ -183,6 +183,27 @@ fn same_numbers_whatever_the_particle_split() {
     assert_eq!(s[2..], sb[..]);
 }
 
+/// Common random numbers (`common-streams`): particles with the same flow history carry
+/// the same chains, whatever the split; under different flows they part; without the
+/// option two particles at rest differ.
+#[test]
+fn common_streams_give_equal_particles_equal_chains() {
+    let mut p = SlipLinkParams::new(7.0, 40);
+    p.common_streams = true;
+    let k = vec![shear(0.05), shear(0.0), shear(0.05), shear(0.0)];
+    let mut whole = SlipLink::new(p.clone(), 0, 4, 9);
+    let s = run_steps(&mut whole, 0, 300, 0.02, &k);
+    assert_eq!(s[0], s[2]);
+    assert_eq!(s[1], s[3]);
+    assert_ne!(s[0], s[1]);
+    let mut b = SlipLink::new(p, 2, 2, 9);
+    let sb = run_steps(&mut b, 0, 300, 0.02, &k[2..]);
+    assert_eq!(s[2..], sb[..]);
+    let mut own = model(40, 0, 2, 9);
+    let so = run_steps(&mut own, 0, 300, 0.02, &[Mat3::zeros(), Mat3::zeros()]);
+    assert_ne!(so[0], so[1]);
+}
+
 #[test]
 fn native_state_round_trip_continues_identically() {
     let k = vec![shear(0.01); 3];

@@ -1,0 +1,497 @@
+//! `mss pareto CONFIG`: speed against accuracy (issue 7). One scene is run in several
+//! variants of its fidelity knobs (multi-rate k, chains per particle Np, common random
+//! numbers, the model), each is timed and compared with a reference run on what a user
+//! reads (centreline v_x and PSD, probe λmax and θ, the Z̄ field), and the wall time and
+//! error of every variant go into `pareto.csv` and `pareto.png` with the Pareto front
+//! marked.
+//!
+//! A variant is named by `-`-joined tokens: `k<N>` (coupling.micro-every), `np<N>`
+//! (model.chains), `crn` (model.common-streams), `seed<N>`, `rp` (the Rolie-Poly fit to
+//! the slip-link melt in place of the chains) and `ref` (the config as it is). The error
+//! score of a variant is the worst of its errors over the tolerances of issue 7:
+//! max(vx_rms / 2 %, psd_rms / 5 %, θ / 3°); a score ≤ 1 meets them.
+
+use crate::config::Config;
+use crate::figures::Table;
+use crate::plot::{Series, chart};
+use crate::run::{Backend, RunOptions, run};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Tolerances of issue 7 (centreline v_x, PSD: relative rms; θ: degrees).
+pub const TOL_VX: f64 = 0.02;
+/// PSD tolerance.
+pub const TOL_PSD: f64 = 0.05;
+/// θ tolerance (degrees) at probes with λmax − 1/3 > [`ORIENTED`].
+pub const TOL_THETA: f64 = 3.0;
+/// Where a probe counts as oriented.
+pub const ORIENTED: f64 = 0.02;
+
+/// One variant of the sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variant {
+    /// Its name (the tokens).
+    pub label: String,
+    /// Macro steps per micro update.
+    pub k: Option<u64>,
+    /// Chains per particle.
+    pub chains: Option<usize>,
+    /// Common random numbers.
+    pub common: bool,
+    /// Seed.
+    pub seed: Option<u64>,
+    /// The Rolie-Poly stand-in instead of the chains.
+    pub rolie_poly: bool,
+}
+
+impl Variant {
+    /// Parse `k10-np50-crn` and the like.
+    pub fn parse(label: &str) -> Result<Variant, String> {
+        let mut v = Variant {
+            label: label.to_string(),
+            k: None,
+            chains: None,
+            common: false,
+            seed: None,
+            rolie_poly: false,
+        };
+        let num = |t: &str, p: &str| -> Result<u64, String> {
+            t[p.len()..]
+                .parse::<u64>()
+                .map_err(|_| format!("variant `{label}`: `{t}` needs a whole number after `{p}`"))
+        };
+        for t in label.split('-') {
+            match t {
+                "ref" => {}
+                "crn" => v.common = true,
+                "rp" => v.rolie_poly = true,
+                _ if t.starts_with("np") => v.chains = Some(num(t, "np")? as usize),
+                _ if t.starts_with("k") => v.k = Some(num(t, "k")?),
+                _ if t.starts_with("seed") => v.seed = Some(num(t, "seed")?),
+                _ => {
+                    return Err(format!(
+                        "variant `{label}`: unknown token `{t}` (allowed: ref, k<N>, np<N>, crn, seed<N>, rp)"
+                    ));
+                }
+            }
+        }
+        Ok(v)
+    }
+
+    /// The config text of this variant of `base` (the run is named `<name>-<label>`).
+    pub fn apply(&self, base: &str, name: &str) -> Result<String, String> {
+        let mut t: toml::Table = base.parse().map_err(|e| format!("{e}"))?;
+        t.insert(
+            "name".into(),
+            toml::Value::String(format!("{name}-{}", self.label)),
+        );
+        if let Some(s) = self.seed {
+            t.insert("seed".into(), toml::Value::Integer(s as i64));
+        }
+        let table = |t: &mut toml::Table, key: &str| -> Result<toml::Table, String> {
+            match t.remove(key) {
+                None => Ok(toml::Table::new()),
+                Some(toml::Value::Table(x)) => Ok(x),
+                Some(_) => Err(format!("`{key}` is not a table")),
+            }
+        };
+        if let Some(k) = self.k {
+            let mut c = table(&mut t, "coupling")?;
+            c.insert("micro-every".into(), toml::Value::Integer(k as i64));
+            t.insert("coupling".into(), toml::Value::Table(c));
+        }
+        let mut m = table(&mut t, "model")?;
+        let is_chains = matches!(
+            m.get("name").and_then(|x| x.as_str()),
+            Some("slip-link") | Some("hookean-dumbbell")
+        );
+        if (self.chains.is_some() || self.common) && !is_chains {
+            return Err(format!(
+                "variant `{}`: np/crn need a chain model in [model]",
+                self.label
+            ));
+        }
+        if let Some(n) = self.chains {
+            m.insert("chains".into(), toml::Value::Integer(n as i64));
+        }
+        if self.common {
+            m.insert("common-streams".into(), toml::Value::Boolean(true));
+        }
+        if self.rolie_poly {
+            // The Rolie-Poly fit to the slip-link melt (micro-pool/data/rheo/rp).
+            let fit = micro_pool::rheo::rp_fit::slip_link_fit();
+            let v = toml::Value::try_from(&fit).map_err(|e| e.to_string())?;
+            match v {
+                toml::Value::Table(x) => m = x,
+                _ => return Err("the Rolie-Poly fit is not a table".into()),
+            }
+        }
+        t.insert("model".into(), toml::Value::Table(m));
+        toml::to_string(&t).map_err(|e| e.to_string())
+    }
+}
+
+/// The default sweep around a chain-model config.
+pub fn default_variants() -> Vec<String> {
+    [
+        "ref",
+        "seed2",
+        "k2",
+        "k5",
+        "k10",
+        "k20",
+        "k10-crn",
+        "k10-np50",
+        "k10-np50-crn",
+        "rp",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect()
+}
+
+/// Errors of a run against the reference (NaN where a quantity is missing).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Errors {
+    /// Centreline v_x: rms difference over rms of the reference.
+    pub vx_rms: f64,
+    /// Centreline v_x: largest difference over the largest |v_x| of the reference.
+    pub vx_max: f64,
+    /// Centreline PSD: rms difference over rms of the reference.
+    pub psd_rms: f64,
+    /// Probes: largest |Δλmax|.
+    pub lambda_max: f64,
+    /// Oriented probes (reference λmax − 1/3 > 0.02): largest |Δθ| (degrees, mod 180).
+    pub theta_max: f64,
+    /// Probes counted for θ.
+    pub oriented: usize,
+    /// Z̄ field: rms of (Z̄ − Z̄_ref)/Z̄_ref over the binned cells both runs filled.
+    pub z_rms: f64,
+}
+
+impl Errors {
+    /// max(vx/2 %, psd/5 %, θ/3°), ignoring NaN terms.
+    pub fn score(&self) -> f64 {
+        [
+            self.vx_rms / TOL_VX,
+            self.psd_rms / TOL_PSD,
+            self.theta_max / TOL_THETA,
+        ]
+        .into_iter()
+        .filter(|x| x.is_finite())
+        .fold(0.0, f64::max)
+    }
+}
+
+fn rel_rms(a: &[f64], r: &[f64]) -> f64 {
+    let (mut d, mut n, mut c) = (0.0, 0.0, 0usize);
+    for (x, y) in a.iter().zip(r) {
+        if x.is_finite() && y.is_finite() {
+            d += (x - y) * (x - y);
+            n += y * y;
+            c += 1;
+        }
+    }
+    if c == 0 || n == 0.0 {
+        f64::NAN
+    } else {
+        (d / n).sqrt()
+    }
+}
+
+fn col_or_nan(t: &Table, name: &str) -> Vec<f64> {
+    if t.has(name) {
+        t.col(name).to_vec()
+    } else {
+        vec![f64::NAN; t.rows]
+    }
+}
+
+/// The smallest angle between two directions given in degrees (mod 180).
+pub fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(180.0);
+    d.min(180.0 - d)
+}
+
+/// Compare the time averages of `run` with those of `reference`.
+pub fn compare(reference: &Path, run: &Path) -> anyhow::Result<Errors> {
+    let line = |d: &Path| Table::read(&d.join("avg_line_y0.csv"));
+    let (lr, la) = (line(reference)?, line(run)?);
+    anyhow::ensure!(
+        lr.rows == la.rows && lr.col("x") == la.col("x"),
+        "{} and {}: the centreline samples differ (other geometry?)",
+        reference.display(),
+        run.display()
+    );
+    let (vr, va) = (lr.col("vx"), la.col("vx"));
+    let vmax = vr.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    let vx_max = va
+        .iter()
+        .zip(vr)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
+        / vmax;
+    let psd_rms = rel_rms(&col_or_nan(&la, "psd"), &col_or_nan(&lr, "psd"));
+    let (pr, pa) = (
+        Table::read(&reference.join("probes.csv"))?,
+        Table::read(&run.join("probes.csv"))?,
+    );
+    anyhow::ensure!(pr.rows == pa.rows, "the probe tables differ in length");
+    let (lam_r, lam_a) = (col_or_nan(&pr, "lambda_max"), col_or_nan(&pa, "lambda_max"));
+    let (th_r, th_a) = (col_or_nan(&pr, "theta"), col_or_nan(&pa, "theta"));
+    let mut lambda_max = f64::NAN;
+    let mut theta_max = f64::NAN;
+    let mut oriented = 0;
+    for i in 0..pr.rows {
+        if lam_r[i].is_finite() && lam_a[i].is_finite() {
+            lambda_max = (lam_a[i] - lam_r[i]).abs().max(lambda_max.max(0.0));
+        }
+        if lam_r[i] - 1.0 / 3.0 > ORIENTED && th_r[i].is_finite() && th_a[i].is_finite() {
+            oriented += 1;
+            theta_max = angle_diff(th_a[i], th_r[i]).max(theta_max.max(0.0));
+        }
+    }
+    let (fr, fa) = (
+        Table::read(&reference.join("fields_avg.csv"))?,
+        Table::read(&run.join("fields_avg.csv"))?,
+    );
+    let z_rms = if fr.rows == fa.rows && fr.has("z") && fa.has("z") {
+        let (zr, za, cr, ca) = (fr.col("z"), fa.col("z"), fr.col("count"), fa.col("count"));
+        let (mut s, mut n) = (0.0, 0usize);
+        for i in 0..fr.rows {
+            if cr[i] > 0.0 && ca[i] > 0.0 && zr[i].is_finite() && za[i].is_finite() && zr[i] > 0.0
+            {
+                s += ((za[i] - zr[i]) / zr[i]).powi(2);
+                n += 1;
+            }
+        }
+        if n > 0 { (s / n as f64).sqrt() } else { f64::NAN }
+    } else {
+        f64::NAN
+    };
+    Ok(Errors {
+        vx_rms: rel_rms(va, vr),
+        vx_max,
+        psd_rms,
+        lambda_max,
+        theta_max,
+        oriented,
+        z_rms,
+    })
+}
+
+/// Which points are on the Pareto front of (cost, error), both to be small.
+pub fn front(points: &[(f64, f64)]) -> Vec<bool> {
+    points
+        .iter()
+        .map(|&(c, e)| {
+            c.is_finite()
+                && e.is_finite()
+                && !points.iter().any(|&(c2, e2)| {
+                    c2.is_finite() && e2.is_finite() && c2 <= c && e2 <= e && (c2 < c || e2 < e)
+                })
+        })
+        .collect()
+}
+
+/// One measured variant.
+#[derive(Debug, Clone)]
+pub struct Row {
+    /// The variant.
+    pub label: String,
+    /// Its run directory.
+    pub dir: PathBuf,
+    /// Wall time of the run (s).
+    pub wall: f64,
+    /// Chain-steps per second of the run.
+    pub chain_steps_per_second: f64,
+    /// Errors against the reference.
+    pub errors: Errors,
+    /// On the front.
+    pub front: bool,
+}
+
+/// Run the sweep: each variant of the config in `base_text` into `out/<name>-<label>`
+/// (reusing a finished run there when its config is the same), compared with
+/// `reference` (a run directory) or, without it, with the first variant.
+pub fn sweep(
+    base_text: &str,
+    file: &str,
+    variants: &[String],
+    reference: Option<&Path>,
+    workers: Option<usize>,
+    out: &Path,
+) -> anyhow::Result<Vec<Row>> {
+    let base = Config::from_str(base_text, file)?;
+    let name = base.name().to_string();
+    let parsed: Vec<Variant> = variants
+        .iter()
+        .map(|v| Variant::parse(v).map_err(anyhow::Error::msg))
+        .collect::<anyhow::Result<_>>()?;
+    let mut done: Vec<(Variant, PathBuf, f64, f64)> = Vec::new();
+    for v in &parsed {
+        let text = v.apply(base_text, &name).map_err(anyhow::Error::msg)?;
+        let cfg = Config::from_str(&text, &format!("{file} (variant {})", v.label))?;
+        let dir = out.join(cfg.name());
+        let summary = dir.join("summary.json");
+        let same = std::fs::read_to_string(dir.join("config.toml"))
+            .map(|t| t == cfg.resolved_toml())
+            .unwrap_or(false);
+        if !(same && summary.exists()) {
+            eprintln!("pareto: running {} into {} ...", v.label, dir.display());
+            let mut opts = RunOptions::for_config(&cfg);
+            opts.out = dir.clone();
+            opts.progress = false;
+            opts.backend = Backend::from_flags(workers, None, cfg.raw.model.kind());
+            opts.workers = workers;
+            run(&cfg, &opts)?;
+        } else {
+            eprintln!("pareto: {} done before in {}", v.label, dir.display());
+        }
+        let s: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&summary)?)?;
+        let wall = s["wall_seconds"].as_f64().unwrap_or(f64::NAN);
+        let cps = s["chain_steps_per_second"].as_f64().unwrap_or(f64::NAN);
+        done.push((v.clone(), dir, wall, cps));
+    }
+    let refdir = match reference {
+        Some(r) => r.to_path_buf(),
+        None => done
+            .first()
+            .map(|d| d.1.clone())
+            .ok_or_else(|| anyhow::anyhow!("no variants"))?,
+    };
+    let mut rows = Vec::new();
+    for (v, dir, wall, cps) in done {
+        rows.push(Row {
+            label: v.label,
+            errors: compare(&refdir, &dir)?,
+            dir,
+            wall,
+            chain_steps_per_second: cps,
+            front: false,
+        });
+    }
+    let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.wall, r.errors.score())).collect();
+    for (r, f) in rows.iter_mut().zip(front(&pts)) {
+        r.front = f;
+    }
+    Ok(rows)
+}
+
+/// `pareto.csv`.
+pub fn csv(rows: &[Row], reference: &Path) -> String {
+    let mut s = format!(
+        "# reference: {}\n# score = max(vx_rms/{TOL_VX}, psd_rms/{TOL_PSD}, theta_max/{TOL_THETA}); <= 1 meets issue 7's tolerances\n",
+        reference.display()
+    );
+    s.push_str("variant,wall_seconds,chain_steps_per_second,vx_rms,vx_max,psd_rms,lambda_max,theta_max,oriented_probes,z_rms,score,pareto\n");
+    for r in rows {
+        let e = &r.errors;
+        let _ = writeln!(
+            s,
+            "{},{:.1},{:.4e},{:.4e},{:.4e},{:.4e},{:.4e},{:.3},{},{:.4e},{:.3},{}",
+            r.label,
+            r.wall,
+            r.chain_steps_per_second,
+            e.vx_rms,
+            e.vx_max,
+            e.psd_rms,
+            e.lambda_max,
+            e.theta_max,
+            e.oriented,
+            e.z_rms,
+            e.score(),
+            r.front
+        );
+    }
+    s
+}
+
+/// `pareto.png`: score against wall time, one marker per variant, the front as a line.
+pub fn png(rows: &[Row], path: &Path, title: &str) -> anyhow::Result<()> {
+    let mut series: Vec<Series> = rows
+        .iter()
+        .map(|r| {
+            Series::dots(
+                &format!("{} ({:.2})", r.label, r.errors.score()),
+                vec![(r.wall, r.errors.score().max(1e-3))],
+            )
+        })
+        .collect();
+    let mut f: Vec<(f64, f64)> = rows
+        .iter()
+        .filter(|r| r.front)
+        .map(|r| (r.wall, r.errors.score().max(1e-3)))
+        .collect();
+    f.sort_by(|a, b| a.0.total_cmp(&b.0));
+    series.push(Series::line("Pareto front", f));
+    series.push(Series::line(
+        "tolerance (score 1)",
+        vec![
+            (rows.iter().map(|r| r.wall).fold(f64::INFINITY, f64::min), 1.0),
+            (rows.iter().map(|r| r.wall).fold(0.0, f64::max), 1.0),
+        ],
+    ));
+    chart(
+        path,
+        title,
+        "wall time (s)",
+        "error score: max(vx/2 %, PSD/5 %, θ/3°)",
+        true,
+        true,
+        &series,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn variants_parse_and_refuse() {
+        let v = Variant::parse("k10-np50-crn").unwrap();
+        assert_eq!((v.k, v.chains, v.common, v.rolie_poly), (Some(10), Some(50), true, false));
+        assert!(Variant::parse("rp").unwrap().rolie_poly);
+        assert_eq!(Variant::parse("seed2").unwrap().seed, Some(2));
+        let e = Variant::parse("k10-fast").unwrap_err();
+        assert!(e.contains("unknown token `fast`"), "{e}");
+        assert!(Variant::parse("kx").unwrap_err().contains("whole number"));
+    }
+
+    #[test]
+    fn variants_change_only_their_keys() {
+        let base = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/condition-ii-quick.toml"),
+        )
+        .unwrap();
+        let t = Variant::parse("k5-np60-crn-seed3")
+            .unwrap()
+            .apply(&base, "c")
+            .unwrap();
+        let c = Config::from_str(&t, "variant").unwrap();
+        assert_eq!(c.raw.coupling.micro_every, 5);
+        assert_eq!(c.raw.seed, 3);
+        assert_eq!(c.name(), "c-k5-np60-crn-seed3");
+        let b = Config::from_str(&base, "base").unwrap();
+        assert_eq!(c.raw.time.dt, b.raw.time.dt);
+        assert_eq!(c.raw.physics.force, b.raw.physics.force);
+        let t = Variant::parse("rp").unwrap().apply(&base, "c").unwrap();
+        let c = Config::from_str(&t, "variant").unwrap();
+        assert_eq!(c.raw.model.kind(), micro_pool::ModelKind::RoliePoly);
+    }
+
+    #[test]
+    fn front_and_angles() {
+        let f = front(&[(1.0, 5.0), (2.0, 1.0), (3.0, 2.0), (0.5, 9.0), (2.0, 1.0)]);
+        assert_eq!(f, vec![true, true, false, true, true]);
+        assert!((angle_diff(179.0, -179.0) - 2.0).abs() < 1e-12);
+        assert!((angle_diff(10.0, 4.0) - 6.0).abs() < 1e-12);
+        let e = Errors {
+            vx_rms: 0.01,
+            psd_rms: 0.1,
+            theta_max: f64::NAN,
+            ..Default::default()
+        };
+        assert!((e.score() - 2.0).abs() < 1e-12);
+    }
+}
