@@ -24,5 +24,6 @@ pub mod services;
 pub mod signals;
 pub mod solver;
 pub mod sph;
+pub mod stability;
 pub mod status;
 pub mod study;

@@ -56,6 +56,16 @@ enum Command {
         #[arg(long, default_value = "runs/converge")]
         out: PathBuf,
     },
+    /// Stability map (issue 7): short in-process runs over Δt/limit, shifting, C3 and
+    /// force for each model; stability.csv and stability.png in the output directory.
+    Stability {
+        /// Output directory (the cases' run directories go to DIR/cases).
+        #[arg(long, default_value = "runs/stability")]
+        out: PathBuf,
+        /// Two Newtonian channel cases only (a stable and an unstable Δt).
+        #[arg(long)]
+        quick: bool,
+    },
     /// Solve the model equation for n(s) (SPEC §5): Table 3 sets numerically, the closed
     /// form against the numerical solution of the averaged equation.
     Nprofile {
@@ -205,6 +215,17 @@ fn main_inner() -> anyhow::Result<()> {
             let cfg = load(Some(&config))?;
             let s = macro_solver::study::converge(&cfg, &resolutions, &out)?;
             println!("{}", macro_solver::study::table(&cfg, &resolutions, &s));
+        }
+        Command::Stability { out, quick } => {
+            let cases = macro_solver::stability::cases(quick);
+            let all = macro_solver::stability::sweep(&cases, &out)?;
+            println!("{}", macro_solver::stability::table(&all));
+            println!(
+                "{} cases; {}/stability.csv, {}/stability.png",
+                all.len(),
+                out.display(),
+                out.display()
+            );
         }
         Command::Nprofile {
             out,

@@ -84,6 +84,8 @@ pub struct RunOptions {
     pub workers: Option<usize>,
     /// The `--external-workers` flag as given.
     pub external_workers: Option<usize>,
+    /// Keep the log lines in run.log only (no echo to stderr): sweeps of many runs.
+    pub quiet: bool,
 }
 
 impl RunOptions {
@@ -95,6 +97,7 @@ impl RunOptions {
             backend: Backend::InProcess,
             workers: Some(0),
             external_workers: None,
+            quiet: false,
         }
     }
 
@@ -1495,7 +1498,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     // A fresh run: checkpoints of an earlier run in this directory do not belong to it.
     let _ = std::fs::remove_dir_all(out.join("checkpoints"));
     let _ = std::fs::remove_dir_all(out.join("handover"));
-    let mut log = Log::create(out, !show_bar)?;
+    let mut log = Log::create(out, !show_bar && !opts.quiet)?;
     let geom = geometry(cfg);
     let nf = geom.fluid.len();
     log.line(&format!("scene {} from {}", cfg.name(), cfg.source));

@@ -129,3 +129,215 @@ fn clustering_stops_the_run() {
     );
     assert!(!run_dir.join("summary.json").exists());
 }
+
+/// Run `text` as a scene through the real binary; returns (stderr, run directory).
+fn run_failing(tag: &str, text: &str) -> (String, std::path::PathBuf) {
+    let dir = scratch(tag);
+    let cfg = dir.join("c.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let run_dir = dir.join("run");
+    let out = mss(
+        &[
+            "run",
+            cfg.to_str().unwrap(),
+            "--out",
+            run_dir.to_str().unwrap(),
+            "--no-progress",
+        ],
+        Duration::from_secs(120),
+    );
+    assert!(!out.status.success(), "the run completed");
+    let err = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(
+        !run_dir.join("summary.json").exists(),
+        "a failed run must not write a summary"
+    );
+    (err, run_dir)
+}
+
+/// Density drift: Δt = 4× the viscous limit (0.0085 against 2.1125e-3) with the sweep's
+/// 1 % bound: the density detector fires first (measured: step 22), before any field
+/// is non-finite.
+#[test]
+fn density_drift_stops_the_run() {
+    let (err, _) = run_failing(
+        "density-drift",
+        &scene(
+            "0.0085",
+            "allow-unstable = true\n[sph]\nmax-density-deviation = 0.01",
+        ),
+    );
+    assert!(
+        err.contains("exceeds sph.max-density-deviation = 0.01")
+            && err.contains("density of fluid particle ")
+            && err.contains("step "),
+        "{err}"
+    );
+}
+
+/// Loss of positive definiteness: non-stretching Rolie-Poly with τd = 0.001 τe at
+/// Δt = 0.005 τe (4.6× the elastic-wave limit): the explicit (Heun) relaxation over
+/// Δt/2 = 2.5 τd amplifies the deviation A − I by 1 − r + r²/2 ≈ 1.6 per half step, so
+/// the compressed eigenvalue of the sheared conformation crosses zero (measured: step
+/// 12, smallest eigenvalue −0.17) while every value is still finite.
+#[test]
+fn lost_positive_definiteness_stops_the_run() {
+    let text = r#"version = 1
+name = "not-positive-definite"
+[geometry]
+kind = "channel"
+length = 10.0
+width = 20.0
+[physics]
+c1 = 0.01
+c2 = 0.1111111111111111
+c3 = 25.0
+force = [0.02, 0.0]
+[time]
+end = 2.0
+dt = 0.005
+allow-unstable = true
+output-interval = 1.0
+[model]
+name = "rolie-poly-nonstretch"
+[[model.modes]]
+g = 1.0
+tau-d = 0.001
+"#;
+    let (err, run_dir) = run_failing("not-pd", text);
+    assert!(
+        err.contains("lost positive definiteness")
+            && err.contains("particle ")
+            && err.contains("step "),
+        "{err}"
+    );
+    let log = std::fs::read_to_string(run_dir.join("run.log")).unwrap();
+    assert!(
+        log.contains("stopped:") && log.contains("lost positive definiteness"),
+        "{log}"
+    );
+}
+
+/// The classifier maps typed errors and message texts (a worker's error arrives as
+/// text) to the same classes, and anything else to `other`.
+#[test]
+fn classifier_maps_each_detector_to_its_class() {
+    use macro_solver::coupling::CouplingError;
+    use macro_solver::solver::SolverError;
+    use macro_solver::stability::{Class, classify};
+    use micro_pool::{MicroError, ModelKind};
+    let typed = |e: SolverError| classify(&anyhow::Error::new(e).context("run x stopped"));
+    let v = typed(SolverError::DensityDrift {
+        step: 7,
+        time: 0.1,
+        particle: 3,
+        rho: 1.02,
+        dev: 0.02,
+        bound: 0.01,
+    });
+    assert_eq!((v.class, v.step), (Class::DensityDrift, Some(7)));
+    let v = typed(SolverError::Clustering {
+        step: 8,
+        time: 0.1,
+        particle: 3,
+        distance: 0.1,
+        bound: 0.2,
+    });
+    assert_eq!(
+        (v.class, v.detector),
+        (Class::Clustering, "sph.min-distance")
+    );
+    let v = typed(SolverError::NonFinite {
+        step: 9,
+        time: 0.1,
+        particle: 3,
+        quantity: "velocity",
+        value: "NaN".into(),
+    });
+    assert_eq!((v.class, v.step), (Class::BlowUp, Some(9)));
+    let v = typed(SolverError::Escaped {
+        step: 10,
+        time: 0.1,
+        particle: 3,
+        x: 0.0,
+        y: 99.0,
+    });
+    assert_eq!((v.class, v.detector), (Class::BlowUp, "fluid region"));
+    let v = typed(SolverError::Coupling {
+        step: 11,
+        source: CouplingError::Micro(MicroError::NotPositiveDefinite {
+            model: ModelKind::RoliePoly,
+            particle: 0,
+            step: 11,
+            value: -0.1,
+        }),
+    });
+    assert_eq!((v.class, v.step), (Class::NotPositiveDefinite, Some(11)));
+    // The same failures as text only (a worker's error, a log line).
+    let text = |m: &str| classify(&anyhow::anyhow!(m.to_string()));
+    let v = text(
+        "step 12: worker 0 failed: rolie-poly: conformation tensor of particle 5 lost positive definiteness at step 12 (smallest eigenvalue -1e-3)",
+    );
+    assert_eq!((v.class, v.step), (Class::NotPositiveDefinite, Some(12)));
+    let v = text(
+        "step 13 (t = 1 τe): fluid particle 4 is 0.150 spacings from its nearest neighbour, below sph.min-distance = 0.2: the particles cluster",
+    );
+    assert_eq!((v.class, v.step), (Class::Clustering, Some(13)));
+    let v = text(
+        "step 14 (t = 1 τe): density of fluid particle 2 is 1.02, |ρ − 1| = 2e-2 exceeds sph.max-density-deviation = 0.01",
+    );
+    assert_eq!(v.class, Class::DensityDrift);
+    assert_eq!(
+        text("step 15 (t = 1 τe): velocity of fluid particle 2 is not finite (NaN)").class,
+        Class::BlowUp
+    );
+    assert_eq!(
+        text("step 16: fluid particle 1 left the fluid region at (1, 2)").class,
+        Class::BlowUp
+    );
+    let v = text("config.toml: cannot read");
+    assert_eq!((v.class, v.step), (Class::Other, None));
+}
+
+/// `mss stability --quick`: a stable and an unstable Newtonian channel case, classified
+/// in stability.csv (the unstable one by the density detector, with its message and the
+/// step it fired at), and the map drawn.
+#[test]
+fn stability_quick_writes_the_map() {
+    let dir = scratch("stability-quick");
+    let out = mss(
+        &["stability", "--quick", "--out", dir.to_str().unwrap()],
+        Duration::from_secs(120),
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let csv = std::fs::read_to_string(dir.join("stability.csv")).unwrap();
+    let rows: Vec<&str> = csv.lines().collect();
+    assert_eq!(rows.len(), 3, "{csv}");
+    assert!(
+        rows[0].starts_with("model,geometry,dt,dt_over_limit,"),
+        "{csv}"
+    );
+    let class_col = rows[0].split(',').position(|c| c == "class").unwrap();
+    let class = |r: &str| r.split(',').nth(class_col).unwrap().to_string();
+    assert!(
+        rows[1].starts_with("newtonian,channel,") && rows[1].contains(",0.5,"),
+        "{csv}"
+    );
+    assert_eq!(class(rows[1]), "stable", "{csv}");
+    assert!(rows[2].contains(",8,"), "{csv}");
+    assert_eq!(class(rows[2]), "density-drift", "{csv}");
+    assert!(
+        rows[2].contains("exceeds sph.max-density-deviation = 0.01"),
+        "{csv}"
+    );
+    let png = std::fs::read(dir.join("stability.png")).unwrap();
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 10_000,
+        "{}",
+        png.len()
+    );
+}
