@@ -259,13 +259,16 @@ pub fn compare(reference: &Path, run: &Path) -> anyhow::Result<Errors> {
         let (zr, za, cr, ca) = (fr.col("z"), fa.col("z"), fr.col("count"), fa.col("count"));
         let (mut s, mut n) = (0.0, 0usize);
         for i in 0..fr.rows {
-            if cr[i] > 0.0 && ca[i] > 0.0 && zr[i].is_finite() && za[i].is_finite() && zr[i] > 0.0
-            {
+            if cr[i] > 0.0 && ca[i] > 0.0 && zr[i].is_finite() && za[i].is_finite() && zr[i] > 0.0 {
                 s += ((za[i] - zr[i]) / zr[i]).powi(2);
                 n += 1;
             }
         }
-        if n > 0 { (s / n as f64).sqrt() } else { f64::NAN }
+        if n > 0 {
+            (s / n as f64).sqrt()
+        } else {
+            f64::NAN
+        }
     } else {
         f64::NAN
     };
@@ -428,7 +431,10 @@ pub fn png(rows: &[Row], path: &Path, title: &str) -> anyhow::Result<()> {
     series.push(Series::line(
         "tolerance (score 1)",
         vec![
-            (rows.iter().map(|r| r.wall).fold(f64::INFINITY, f64::min), 1.0),
+            (
+                rows.iter().map(|r| r.wall).fold(f64::INFINITY, f64::min),
+                1.0,
+            ),
             (rows.iter().map(|r| r.wall).fold(0.0, f64::max), 1.0),
         ],
     ));
@@ -450,7 +456,10 @@ mod tests {
     #[test]
     fn variants_parse_and_refuse() {
         let v = Variant::parse("k10-np50-crn").unwrap();
-        assert_eq!((v.k, v.chains, v.common, v.rolie_poly), (Some(10), Some(50), true, false));
+        assert_eq!(
+            (v.k, v.chains, v.common, v.rolie_poly),
+            (Some(10), Some(50), true, false)
+        );
         assert!(Variant::parse("rp").unwrap().rolie_poly);
         assert_eq!(Variant::parse("seed2").unwrap().seed, Some(2));
         let e = Variant::parse("k10-fast").unwrap_err();
