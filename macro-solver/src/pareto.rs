@@ -255,12 +255,28 @@ pub fn compare(reference: &Path, run: &Path) -> anyhow::Result<Errors> {
         Table::read(&reference.join("fields_avg.csv"))?,
         Table::read(&run.join("fields_avg.csv"))?,
     );
-    let z_rms = if fr.rows == fa.rows && fr.has("z") && fa.has("z") {
-        let (zr, za, cr, ca) = (fr.col("z"), fa.col("z"), fr.col("count"), fa.col("count"));
+    let z_rms = if fr.has("z") && fa.has("z") {
+        // Cells by their centre: a cell no particle visited is not written.
+        let key = |t: &Table, i: usize| {
+            (
+                (t.col("x")[i] * 1e3).round() as i64,
+                (t.col("y")[i] * 1e3).round() as i64,
+            )
+        };
+        let theirs: std::collections::HashMap<(i64, i64), (f64, f64)> = (0..fa.rows)
+            .map(|i| (key(&fa, i), (fa.col("z")[i], fa.col("count")[i])))
+            .collect();
         let (mut s, mut n) = (0.0, 0usize);
         for i in 0..fr.rows {
-            if cr[i] > 0.0 && ca[i] > 0.0 && zr[i].is_finite() && za[i].is_finite() && zr[i] > 0.0 {
-                s += ((za[i] - zr[i]) / zr[i]).powi(2);
+            let (zr, cr) = (fr.col("z")[i], fr.col("count")[i]);
+            if let Some(&(za, ca)) = theirs.get(&key(&fr, i))
+                && cr > 0.0
+                && ca > 0.0
+                && zr.is_finite()
+                && za.is_finite()
+                && zr > 0.0
+            {
+                s += ((za - zr) / zr).powi(2);
                 n += 1;
             }
         }
