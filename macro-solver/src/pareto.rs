@@ -9,7 +9,9 @@
 //! (model.chains), `crn` (model.common-streams), `seed<N>`, `rp` (the Rolie-Poly fit to
 //! the slip-link melt in place of the chains) and `ref` (the config as it is). The error
 //! score of a variant is the worst of its errors over the tolerances of issue 7:
-//! max(vx_rms / 2 %, psd_rms / 5 %, θ / 3°); a score ≤ 1 meets them.
+//! max(vx_rms / 2 %, psd_rms / 5 %, θ / 3°), each tolerance raised to the seed-to-seed
+//! spread of the reference where that is larger (a `seed<N>` variant of the sweep measures
+//! it); a score ≤ 1 meets them.
 
 use crate::config::Config;
 use crate::figures::Table;
@@ -172,10 +174,17 @@ pub struct Errors {
 impl Errors {
     /// max(vx/2 %, psd/5 %, θ/3°), ignoring NaN terms.
     pub fn score(&self) -> f64 {
+        self.score_with(None)
+    }
+
+    /// The score with each tolerance raised to the seed-to-seed spread `floor` of the
+    /// reference where that is larger (issue 7: never tighter than that spread).
+    pub fn score_with(&self, floor: Option<&Errors>) -> f64 {
+        let f = |tol: f64, n: Option<f64>| n.filter(|x| x.is_finite()).map_or(tol, |x| tol.max(x));
         [
-            self.vx_rms / TOL_VX,
-            self.psd_rms / TOL_PSD,
-            self.theta_max / TOL_THETA,
+            self.vx_rms / f(TOL_VX, floor.map(|e| e.vx_rms)),
+            self.psd_rms / f(TOL_PSD, floor.map(|e| e.psd_rms)),
+            self.theta_max / f(TOL_THETA, floor.map(|e| e.theta_max)),
         ]
         .into_iter()
         .filter(|x| x.is_finite())
@@ -326,6 +335,8 @@ pub struct Row {
     pub chain_steps_per_second: f64,
     /// Errors against the reference.
     pub errors: Errors,
+    /// The score, against the seed-to-seed floor when the sweep has one.
+    pub score: f64,
     /// On the front.
     pub front: bool,
 }
@@ -380,17 +391,28 @@ pub fn sweep(
             .ok_or_else(|| anyhow::anyhow!("no variants"))?,
     };
     let mut rows = Vec::new();
+    let mut floor = None;
     for (v, dir, wall, cps) in done {
+        let errors = compare(&refdir, &dir)?;
+        let seed_only =
+            v.seed.is_some() && v.k.is_none() && v.chains.is_none() && !v.common && !v.rolie_poly;
+        if seed_only && reference.is_none() {
+            floor = Some(errors);
+        }
         rows.push(Row {
             label: v.label,
-            errors: compare(&refdir, &dir)?,
+            errors,
+            score: f64::NAN,
             dir,
             wall,
             chain_steps_per_second: cps,
             front: false,
         });
     }
-    let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.wall, r.errors.score())).collect();
+    for r in rows.iter_mut() {
+        r.score = r.errors.score_with(floor.as_ref());
+    }
+    let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.wall, r.score)).collect();
     for (r, f) in rows.iter_mut().zip(front(&pts)) {
         r.front = f;
     }
@@ -400,7 +422,7 @@ pub fn sweep(
 /// `pareto.csv`.
 pub fn csv(rows: &[Row], reference: &Path) -> String {
     let mut s = format!(
-        "# reference: {}\n# score = max(vx_rms/{TOL_VX}, psd_rms/{TOL_PSD}, theta_max/{TOL_THETA}); <= 1 meets issue 7's tolerances\n",
+        "# reference: {}\n# score = max(vx_rms/{TOL_VX}, psd_rms/{TOL_PSD}, theta_max/{TOL_THETA}), each tolerance raised to the seed-to-seed spread of the reference (a `seed<N>` variant) where that is larger; <= 1 meets issue 7's tolerances\n",
         reference.display()
     );
     s.push_str("variant,wall_seconds,chain_steps_per_second,vx_rms,vx_max,psd_rms,lambda_max,theta_max,oriented_probes,z_rms,score,pareto\n");
@@ -419,7 +441,7 @@ pub fn csv(rows: &[Row], reference: &Path) -> String {
             e.theta_max,
             e.oriented,
             e.z_rms,
-            e.score(),
+            r.score,
             r.front
         );
     }
@@ -432,15 +454,15 @@ pub fn png(rows: &[Row], path: &Path, title: &str) -> anyhow::Result<()> {
         .iter()
         .map(|r| {
             Series::dots(
-                &format!("{} ({:.2})", r.label, r.errors.score()),
-                vec![(r.wall, r.errors.score().max(1e-3))],
+                &format!("{} ({:.2})", r.label, r.score),
+                vec![(r.wall, r.score.max(1e-3))],
             )
         })
         .collect();
     let mut f: Vec<(f64, f64)> = rows
         .iter()
         .filter(|r| r.front)
-        .map(|r| (r.wall, r.errors.score().max(1e-3)))
+        .map(|r| (r.wall, r.score.max(1e-3)))
         .collect();
     f.sort_by(|a, b| a.0.total_cmp(&b.0));
     series.push(Series::line("Pareto front", f));
@@ -518,5 +540,10 @@ mod tests {
             ..Default::default()
         };
         assert!((e.score() - 2.0).abs() < 1e-12);
+        let floor = Errors {
+            psd_rms: 0.2,
+            ..Default::default()
+        };
+        assert!((e.score_with(Some(&floor)) - 0.5).abs() < 1e-12);
     }
 }
