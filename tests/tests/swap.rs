@@ -112,3 +112,53 @@ fn a_chain_of_swaps_gives_the_same_outputs_in_process_and_through_workers() {
         assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
     })
 }
+
+/// A rebuild during a run deletes the executable the macro runs (Linux names it
+/// `... (deleted)`): the workers a later swap (or a recovery) spawns must still start,
+/// of the macro's own build, and the run must end with the outputs of an unbroken one.
+#[test]
+fn workers_start_after_the_executable_was_replaced() {
+    watchdog("deleted executable", || {
+        let prefix = unique_prefix("swdel");
+        let dir = TempDir::new("swdel");
+        let plain = scene(dir.path(), "plain", "oldroyd-b", 3.0, "");
+        let swapped = scene(
+            dir.path(),
+            "swapped",
+            "oldroyd-b",
+            3.0,
+            "[[swap]]\nat = 2.5\nmodel = \"oldroyd-b\"\nlambda = 4.0\n",
+        );
+        let refd = dir.path().join("ref");
+        run(&prefix, &plain, &refd, "2");
+        let copy = dir.path().join("mss-copy");
+        std::fs::copy(bin("mss"), &copy).unwrap();
+        let out = dir.path().join("run");
+        let mut child = std::process::Command::new(&copy)
+            .env("MSS_IPC_PREFIX", &prefix)
+            .arg("run")
+            .arg(&swapped)
+            .arg("--out")
+            .arg(&out)
+            .args(["--no-progress", "--workers", "2"])
+            .current_dir(root())
+            .stdin(std::process::Stdio::null())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        wait_for_text(&out.join("run.log"), "checkpoint (start)", &mut child);
+        std::fs::remove_file(&copy).unwrap();
+        let status = wait_watched(&mut child, "run with its executable deleted");
+        let mut err = String::new();
+        std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
+        let log = std::fs::read_to_string(out.join("run.log")).unwrap_or_default();
+        assert!(status.success(), "{err}\n{log}");
+        assert!(
+            log.contains("oldroyd-b → oldroyd-b (native state), epoch 1"),
+            "the swap did not happen after the deletion:\n{log}"
+        );
+        assert_same_outputs(&refd, &out, "executable deleted before a swap");
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}

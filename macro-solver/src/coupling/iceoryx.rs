@@ -445,10 +445,23 @@ impl IceoryxPool {
     }
 
     fn spawn(&mut self, exe: Option<PathBuf>, threads: Option<usize>) -> Result<(), CouplingError> {
+        /// This executable, to spawn workers of the same build. When its file was replaced
+        /// while the run goes on (a rebuild: Linux then names it `... (deleted)`), the
+        /// image the macro runs is still reachable as /proc/self/exe, which a child execs
+        /// as it was: workers (also those of a recovery hours later) stay of the macro's
+        /// build and protocol.
+        fn this_executable() -> Result<PathBuf, CouplingError> {
+            let exe = std::env::current_exe()
+                .map_err(|e| err(format!("cannot find this executable: {e}")))?;
+            let proc_exe = Path::new("/proc/self/exe");
+            if exe.to_string_lossy().ends_with(" (deleted)") && proc_exe.exists() {
+                return Ok(proc_exe.to_path_buf());
+            }
+            Ok(exe)
+        }
         let exe = match exe {
             Some(e) => e,
-            None => std::env::current_exe()
-                .map_err(|e| err(format!("cannot find this executable: {e}")))?,
+            None => this_executable()?,
         };
         let is_micro_worker = exe
             .file_stem()
