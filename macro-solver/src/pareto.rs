@@ -167,7 +167,8 @@ pub struct Errors {
     pub theta_max: f64,
     /// Probes counted for θ.
     pub oriented: usize,
-    /// Z̄ field: rms of (Z̄ − Z̄_ref)/Z̄_ref over the binned cells both runs filled.
+    /// Z̄ field: rms of (Z̄ − Z̄_ref)/Z̄_ref over the binned cells both runs filled (NaN
+    /// for a model without entanglements, which writes Z̄ = 0).
     pub z_rms: f64,
 }
 
@@ -284,6 +285,7 @@ pub fn compare(reference: &Path, run: &Path) -> anyhow::Result<Errors> {
                 && zr.is_finite()
                 && za.is_finite()
                 && zr > 0.0
+                && za > 0.0
             {
                 s += ((za - zr) / zr).powi(2);
                 n += 1;
