@@ -490,6 +490,67 @@ impl Progress {
     }
 }
 
+/// What a session of a run (a start or a resume) brings; the rest of its [`Run`]
+/// follows from the config.
+struct Start {
+    cfg: Config,
+    out: PathBuf,
+    log: Log,
+    workers_flag: Option<usize>,
+    external_flag: Option<usize>,
+    solver: Solver,
+    coupling: Box<dyn Coupling>,
+    tau_d: Real,
+    acc: Accumulators,
+    prof: std::io::BufWriter<std::fs::File>,
+    line: std::io::BufWriter<std::fs::File>,
+    commands: Option<CommandServer>,
+    session: RunId,
+    prefix: String,
+    /// The step the session starts at (for the progress bar).
+    from_step: u64,
+    show_bar: bool,
+}
+
+impl Run {
+    fn new(s: Start) -> Run {
+        let cfg = s.cfg;
+        let steps = cfg.steps();
+        let nf = s.solver.fluid_count();
+        Run {
+            params: cfg.raw.model.clone(),
+            series: Series::new(&s.out, "fluid"),
+            exact: analytic(&cfg),
+            line_pts: profiles::line_points(0.0, cfg.raw.geometry.length, cfg.spacing),
+            diag: vec![Diagnostics::default(); nf],
+            steps,
+            every: (steps / 2000).max(1),
+            progress: Progress::new(steps, s.from_step, s.show_bar),
+            cfg,
+            out: s.out,
+            log: s.log,
+            workers_flag: s.workers_flag,
+            external_flag: s.external_flag,
+            solver: s.solver,
+            coupling: s.coupling,
+            epoch: 0,
+            tau_d: s.tau_d,
+            acc: s.acc,
+            prof: s.prof,
+            line: s.line,
+            last_ckpt: None,
+            session_start: Instant::now(),
+            recoveries_in_a_row: 0,
+            recoveries: 0,
+            commands: s.commands,
+            session: s.session,
+            prefix: s.prefix,
+            last_status: Instant::now(),
+            message: None,
+        }
+    }
+}
+
 /// Why a step (or a checkpoint) did not complete.
 enum Failure {
     /// A worker is gone: roll back and go on with fresh workers.
@@ -1524,7 +1585,6 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     std::fs::write(out.join("walls.csv"), walls_csv + "\n")?;
     let solver = Solver::new(Params::from_config(cfg), geom, cfg.h, eta0_p);
     let (prof, line) = open_outputs(out, None)?;
-    let steps = cfg.steps();
     let acc = Accumulators {
         centre: vec![(0.0, 0.0, 0.5 * cfg.spacing, 0.0)],
         l2_num: 0.0,
@@ -1550,7 +1610,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         momentum: vec![(0.0, 0.0)],
         min_distance: Real::INFINITY,
     };
-    let mut r = Run {
+    let mut r = Run::new(Start {
         cfg: cfg.clone(),
         out: out.clone(),
         log,
@@ -1558,29 +1618,16 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         external_flag: opts.external_workers,
         solver,
         coupling,
-        params: cfg.raw.model.clone(),
-        epoch: 0,
         tau_d,
         acc,
         prof,
         line,
-        series: Series::new(out, "fluid"),
-        exact: analytic(cfg),
-        line_pts: profiles::line_points(0.0, cfg.raw.geometry.length, cfg.spacing),
-        diag: vec![Diagnostics::default(); nf],
-        steps,
-        every: (steps / 2000).max(1),
-        last_ckpt: None,
-        session_start: Instant::now(),
-        recoveries_in_a_row: 0,
-        recoveries: 0,
         commands,
         session,
         prefix,
-        last_status: Instant::now(),
-        progress: Progress::new(steps, 0, show_bar),
-        message: None,
-    };
+        from_step: 0,
+        show_bar,
+    });
     r.log_coupling_notes();
     let first = r
         .derived()
@@ -1651,7 +1698,6 @@ pub fn resume(run_dir: &Path, opts: &ResumeOptions) -> anyhow::Result<Summary> {
     }
     let solver = Solver::new(Params::from_config(&cfg), geom, cfg.h, 1.0);
     let (prof, line) = open_outputs(run_dir, Some(&ms.acc))?;
-    let steps = cfg.steps();
     let workers_flag = match (opts.workers, opts.external_workers) {
         (None, None) => ms.workers,
         (w, _) => w,
@@ -1660,20 +1706,19 @@ pub fn resume(run_dir: &Path, opts: &ResumeOptions) -> anyhow::Result<Summary> {
         (None, None) => ms.external_workers,
         (_, e) => e,
     };
-    let mut r = Run {
-        params: cfg.raw.model.clone(),
+    let mut r = Run::new(Start {
         cfg: cfg.clone(),
         out: run_dir.to_path_buf(),
         log,
         workers_flag,
         external_flag,
         solver,
+        // Replaced by `restore` with the checkpoint's model and accumulators.
         coupling: Box::new(InProcess::new(
             &ModelParams::Newtonian(Default::default()),
             nf,
             0,
         )?),
-        epoch: 0,
         tau_d: 0.0,
         acc: Accumulators {
             centre: Vec::new(),
@@ -1697,23 +1742,12 @@ pub fn resume(run_dir: &Path, opts: &ResumeOptions) -> anyhow::Result<Summary> {
         },
         prof,
         line,
-        series: Series::new(run_dir, "fluid"),
-        exact: analytic(&cfg),
-        line_pts: profiles::line_points(0.0, cfg.raw.geometry.length, cfg.spacing),
-        diag: vec![Diagnostics::default(); nf],
-        steps,
-        every: (steps / 2000).max(1),
-        last_ckpt: None,
-        session_start: Instant::now(),
-        recoveries_in_a_row: 0,
-        recoveries: 0,
         commands,
         session,
         prefix,
-        last_status: Instant::now(),
-        progress: Progress::new(steps, ms.step, show_bar),
-        message: None,
-    };
+        from_step: ms.step,
+        show_bar,
+    });
     r.restore(ms, &found, true)?;
     r.go()
 }
