@@ -334,6 +334,35 @@ pub fn liveness(config: &Config, id: u128) -> Liveness {
     found
 }
 
+/// Wait up to `timeout` for events on `listener`, then hand every pending event to `f`.
+///
+/// The same as `Listener::timed_wait`, in fewer system calls: that one switches the
+/// socket to blocking, sets a receive timeout, receives and switches back (six calls
+/// per wake-up, each a few µs on a small VM, and the macro waits once per step);
+/// this polls the listener's descriptor and drains it without blocking (three).
+/// A signal that cuts the poll short is `InterruptSignal`, as with `timed_wait`.
+pub fn wait_events(
+    listener: &iceoryx2::port::listener::Listener<Ipc>,
+    timeout: std::time::Duration,
+    f: impl FnMut(EventActivation),
+) -> Result<u64, iceoryx2::port::listener::ListenerWaitError> {
+    // SAFETY: the descriptor belongs to `listener`, which outlives this call; poll(2)
+    // only reads it.
+    let fd = unsafe { listener.file_descriptor().native_handle() };
+    let mut pfd = libc::pollfd {
+        fd,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ms = timeout.as_millis().min(i32::MAX as u128) as i32;
+    // SAFETY: one valid pollfd, for the duration of the call.
+    let r = unsafe { libc::poll(&mut pfd, 1, ms) };
+    if r < 0 && std::io::Error::last_os_error().raw_os_error() == Some(libc::EINTR) {
+        return Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal);
+    }
+    listener.try_wait(f)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -581,7 +581,7 @@ impl IceoryxPool {
                     self.run_dir.display()
                 )));
             }
-            handle_wait(&self.node, self.wake_me.timed_wait(|_| {}, TICK))?;
+            handle_wait(&self.node, ipc::wait_events(&self.wake_me, TICK, |_| {}))?;
         }
     }
 
@@ -778,8 +778,7 @@ impl IceoryxPool {
             let mut dead = false;
             handle_wait(
                 &self.node,
-                self.wake_me
-                    .timed_wait(|e| dead |= e.id == EVENT_DEAD, TICK),
+                ipc::wait_events(&self.wake_me, TICK, |e| dead |= e.id == EVENT_DEAD),
             )?;
             if done(self)? {
                 return Ok(());
@@ -924,7 +923,7 @@ impl IceoryxPool {
             if acked.iter().all(|a| a.is_some()) {
                 return Ok(acked.into_iter().map(|a| a.expect("all acked")).collect());
             }
-            handle_wait(&self.node, self.wake_me.timed_wait(|_| {}, TICK))?;
+            handle_wait(&self.node, ipc::wait_events(&self.wake_me, TICK, |_| {}))?;
             self.check_children(Some(step))?;
             if start.elapsed() > self.step_timeout {
                 return Err(self.lost(format!(

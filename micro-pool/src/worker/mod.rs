@@ -89,12 +89,15 @@ pub enum WorkerError {
 
 /// Run a worker until shutdown; errors are also reported to the macro before returning.
 pub fn run(args: &WorkerArgs) -> Result<WorkerExit, WorkerError> {
-    if let Some(t) = args.threads {
-        // Fails only when a global pool exists already, which then serves as well.
-        let _ = rayon::ThreadPoolBuilder::new()
-            .num_threads(t.max(1))
-            .build_global();
-    }
+    // The worker's own thread is one of the model threads: a step's parallel loops start
+    // on it without a hand-over to a sleeping pool thread (a futex wake-up, tens of µs on
+    // a small VM), and a one-thread worker runs its model inline with no pool thread
+    // left spinning for work on the cores the macro needs. Fails only when a global
+    // pool exists already, which then serves as well.
+    let _ = rayon::ThreadPoolBuilder::new()
+        .num_threads(args.threads.unwrap_or(0))
+        .use_current_thread()
+        .build_global();
     iceoryx2::prelude::set_log_level_from_env_or(LogLevel::Error);
     let mut w = Worker::attach(args)?;
     let result = w.serve();
