@@ -267,6 +267,21 @@ fn add_moment(m: &mut [Real; 6], r: [Real; 3], len: Real, w: Real) {
     m[5] += s * r[1] * r[2];
 }
 
+/// A hint to bring element `i` of `v` into the cache (nothing when out of range).
+#[inline(always)]
+fn prefetch<T>(v: &[T], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if i < v.len() {
+        // SAFETY: a prefetch never faults and changes no data; the address is inside `v`.
+        unsafe {
+            use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+            _mm_prefetch::<_MM_HINT_T0>(v.as_ptr().add(i).cast::<i8>());
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (v, i);
+}
+
 /// A uniformly random unit vector.
 fn unit_vector(rng: &mut Stream) -> [Real; 3] {
     let z: Real = 2.0 * rng.random::<Real>() - 1.0;
@@ -907,6 +922,51 @@ impl Ensemble {
         true
     }
 
+    /// Asks the memory for what the coming events of this step will touch, all at once.
+    ///
+    /// At rest about 1.4 % of the chains hook or unhook per step (raw rate 7e-3 each at
+    /// Δt 0.005), and each event reads the slip-link tags and strands of its chain and of
+    /// a partner chain, which at the paper's working set are not in cache: one after the
+    /// other these misses made up ~40 % of the step. Here the lines of every chain whose
+    /// end is out of bounds, and of the partner of each end link about to be removed, are
+    /// prefetched together so the misses overlap. A hint only: the events below run
+    /// exactly as without it (hooking partners are drawn from the stream as they come).
+    fn prefetch_events(&self, k: &Consts) {
+        const MAX: usize = 64;
+        let mut ends = [(0u32, false); MAX];
+        let mut n = 0;
+        for c in 0..self.np {
+            let (sh, st) = (self.sh[c], self.st[c]);
+            if sh < 0.0 || st < 0.0 || sh > k.a_create || st > k.a_create {
+                self.prefetch_chain(c);
+                if n < MAX && self.nl[c] > 0 && (sh < 0.0 || st < 0.0) {
+                    ends[n] = (c as u32, sh < 0.0);
+                    n += 1;
+                }
+            }
+        }
+        for &(c, head) in &ends[..n] {
+            let c = c as usize;
+            let j = if head { 0 } else { self.nl[c] as usize - 1 };
+            let [a, b] = self.pair[self.link_tag(c, j) as usize];
+            let d = if a as usize == c { b } else { a };
+            self.prefetch_chain(d as usize);
+        }
+    }
+
+    /// Prefetches the inline tags and strands of chain c.
+    #[inline(always)]
+    fn prefetch_chain(&self, c: usize) {
+        let (t0, r0) = (c * self.inl, c * self.inl * 3);
+        prefetch(&self.tag, t0);
+        prefetch(&self.tag, t0 + self.inl - 1);
+        // 16 floats per cache line; the last float as well, for an unaligned tail.
+        for i in (0..3 * self.inl).step_by(16) {
+            prefetch(&self.r, r0 + i);
+        }
+        prefetch(&self.r, r0 + 3 * self.inl - 1);
+    }
+
     /// Resolves the end events of chain c.
     fn events(&mut self, c: usize, k: &Consts, rng: &mut Stream) {
         loop {
@@ -981,6 +1041,7 @@ impl Ensemble {
         self.counters.time += dt;
         // 4. Events. Creation only lengthens a chain by a strand that its own end gives up
         // and CR merges only shorten, so lmax stays an upper bound of every L.
+        self.prefetch_events(k);
         for c in 0..self.np {
             let (sh, st) = (self.sh[c], self.st[c]);
             if sh < 0.0 || st < 0.0 || sh > k.a_create || st > k.a_create {
