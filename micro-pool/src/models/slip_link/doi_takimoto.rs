@@ -55,6 +55,8 @@ pub const REBASE: Real = 0.25;
 /// Recompute lsum and M from the strands after this many quiescent (κ = 0) steps, so the
 /// incremental updates cannot drift.
 pub const REFRESH: u32 = 512;
+/// How many chains ahead the strand pass prefetches strands.
+pub const STRAND_AHEAD: usize = 16;
 /// Chains per f32 partial sum of the stress moment in the strand pass.
 pub const FLUSH: usize = 16;
 
@@ -586,6 +588,10 @@ impl Ensemble {
         let nb_inl = inl / LANES;
         let mut mt = [0.0f64; 6];
         let mut ma = [[0.0f32; LANES]; 6];
+        // The first chains' strands at once (the loop below asks `STRAND_AHEAD` ahead).
+        for i in (0..STRAND_AHEAD * 3 * inl).step_by(16) {
+            prefetch(&self.r, i);
+        }
         let flush = |ma: &mut [[f32; LANES]; 6], mt: &mut [f64; 6]| {
             for (t, a) in mt.iter_mut().zip(ma.iter_mut()) {
                 *t += ((a[0] + a[2]) + (a[1] + a[3])) as f64;
@@ -599,6 +605,15 @@ impl Ensemble {
             .zip(self.nl.iter())
             .enumerate()
         {
+            // Ask for the strands of a chain `STRAND_AHEAD` ahead: the pass is bound by
+            // the latency of these loads (the hardware prefetcher restarts at every 4 kB
+            // page), not by bandwidth or arithmetic: at the paper's working set under
+            // shear this took the step from 51 to 40 ns per chain, where halving the
+            // bytes (half-float strands, tried) gained 5 %.
+            let ahead = (c + STRAND_AHEAD) * 3 * inl;
+            for i in (0..3 * inl).step_by(16) {
+                prefetch(&self.r, ahead + i);
+            }
             let nb = (nl as usize).saturating_sub(1).div_ceil(LANES);
             let mut la = lanes::chain(&chunk[..nb.min(nb_inl) * 3 * LANES], &cf, &mut ma);
             if nb > nb_inl {
