@@ -750,7 +750,7 @@ impl Run {
         let info = match self.solver.step(self.coupling.as_mut()) {
             Ok(i) => i,
             Err(SolverError::Coupling {
-                source: CouplingError::WorkerLost(m),
+                cause: CouplingError::WorkerLost(m),
                 step,
             }) => return Err(Failure::Lost(format!("step {step}: {m}"))),
             Err(e) => {

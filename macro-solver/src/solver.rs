@@ -92,12 +92,14 @@ pub enum SolverError {
         y: Real,
     },
     /// The micro side failed.
-    #[error("step {step}: {source}")]
+    // (`cause`, not `source`: a field of that name would also be the error's source, and
+    // `{:#}` would print the micro error twice.)
+    #[error("step {step}: {cause}")]
     Coupling {
         /// Step.
         step: u64,
         /// Cause.
-        source: CouplingError,
+        cause: CouplingError,
     },
 }
 
@@ -432,7 +434,7 @@ impl Solver {
         };
         coupling
             .step(&ctx, &self.kappa, &mut self.sigma_p)
-            .map_err(|source| SolverError::Coupling { step, source })?;
+            .map_err(|cause| SolverError::Coupling { step, cause })?;
         let scale = (1.0 - prm.c2) / self.eta0_p;
         let (sp, kap, pr) = (&self.sigma_p, &self.kappa, &self.p);
         self.sigma

@@ -105,7 +105,7 @@ pub fn classify(err: &anyhow::Error) -> Verdict {
                 SolverError::Clustering { step, .. } => v(Class::Clustering, CLUSTER, Some(*step)),
                 SolverError::NonFinite { step, .. } => v(Class::BlowUp, FINITE, Some(*step)),
                 SolverError::Escaped { step, .. } => v(Class::BlowUp, REGION, Some(*step)),
-                SolverError::Coupling { step, source } => match source {
+                SolverError::Coupling { step, cause } => match cause {
                     CouplingError::Micro(MicroError::NotPositiveDefinite { .. }) => {
                         v(Class::NotPositiveDefinite, PD, Some(*step))
                     }

@@ -211,6 +211,14 @@ tau-d = 0.001
             && err.contains("step "),
         "{err}"
     );
+    // The final error line names it once: the error chain must not repeat the micro
+    // model's message (it did, `{:#}` printing the cause again after the context).
+    let last = err.lines().rfind(|l| l.starts_with("error:")).unwrap_or("");
+    assert_eq!(
+        last.matches("lost positive definiteness").count(),
+        1,
+        "{err}"
+    );
     let log = std::fs::read_to_string(run_dir.join("run.log")).unwrap();
     assert!(
         log.contains("stopped:") && log.contains("lost positive definiteness"),
@@ -265,7 +273,7 @@ fn classifier_maps_each_detector_to_its_class() {
     assert_eq!((v.class, v.detector), (Class::BlowUp, "fluid region"));
     let v = typed(SolverError::Coupling {
         step: 11,
-        source: CouplingError::Micro(MicroError::NotPositiveDefinite {
+        cause: CouplingError::Micro(MicroError::NotPositiveDefinite {
             model: ModelKind::RoliePoly,
             particle: 0,
             step: 11,
