@@ -78,13 +78,19 @@
 //! instructions: SSE, 4 strands per lane block, one sqrt and one division per strand).
 //! Instruction counts from `valgrind --tool=callgrind`: 138 per chain-step at rest, 290
 //! under shear. With the data in cache (16 particles) this is ≈ 16 ns (rest) and
-//! ≈ 31 ns (shear) of CPU time per chain-step. On the 0.94 GB working set the shear
-//! step costs ≈ 54 ns of CPU time: it streams ≈ 190 bytes per chain-step (inline strand
-//! slots 144, ends and cached lengths ≈ 50) and is bound by the memory bandwidth (a
-//! single-thread streaming read runs at ≈ 6 GB/s on the shared development machine:
-//! `cargo run --release -p micro-pool --example membw`); at rest only the ends are
-//! touched (no strand pass: κ = 0 leaves the reference-frame strands, their cached
-//! lengths and the stress moment unchanged), ≈ 26 ns. The bench also prints CPU time
+//! ≈ 31 ns (shear) of CPU time per chain-step. On the 0.94 GB working set the step was
+//! ≈ 52 ns under shear and ≈ 25 ns at rest (only the ends are touched at rest: κ = 0
+//! leaves the reference-frame strands, their cached lengths and the stress moment
+//! unchanged). perf showed what the difference is: memory *latency*, not bandwidth. Under
+//! shear a third of the samples sat on the first strand loads of each chain (the hardware
+//! prefetcher restarts at every 4 kB page of the short per-particle streams), and at rest
+//! ~40 % were the cache misses of the end events (own and partner chain's tags and
+//! strands). Software prefetches ahead of both (`doi_takimoto`: the strand pass asks
+//! [`doi_takimoto::STRAND_AHEAD`] chains ahead, the events' chains are asked for before the
+//! events run) brought it to ≈ 40 ns and ≈ 22 ns; halving the streamed bytes (half-float
+//! strands, tried) gained only 5 %. A single-thread streaming read runs at ≈ 6 GB/s on
+//! the development machine (`cargo run --release -p micro-pool --example membw`).
+//! The bench also prints CPU time
 //! (from /proc/self/task/*/schedstat) because the development machine is shared: with 2
 //! threads the summed CPU time per chain-step equals the single-thread one (no loss to
 //! sharing), but the wall-clock speed-up was only 1.0–1.2× while the other core was busy
