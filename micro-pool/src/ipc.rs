@@ -337,9 +337,9 @@ pub fn liveness(config: &Config, id: u128) -> Liveness {
 /// Wait up to `timeout` for events on `listener`, then hand every pending event to `f`.
 ///
 /// The same as `Listener::timed_wait`, in fewer system calls: that one switches the
-/// socket to blocking, sets a receive timeout, receives and switches back (six calls
-/// per wake-up, each a few µs on a small VM, and the macro waits once per step);
-/// this polls the listener's descriptor and drains it without blocking (three).
+/// socket to blocking, sets a receive timeout, receives, switches back and drains
+/// (seven calls per wait, each a few µs on a small VM, and the macro waits once per
+/// step); this polls the listener's descriptor and drains it without blocking (three).
 /// A signal that cuts the poll short is `InterruptSignal`, as with `timed_wait`.
 pub fn wait_events(
     listener: &iceoryx2::port::listener::Listener<Ipc>,
