@@ -42,19 +42,22 @@ fn run(prefix: &str, config: &Path, out: &Path, workers: &str) -> String {
     log
 }
 
+/// The Oldroyd-B start-up scene of 3 τe, plain and with a swap at `at` to the same model
+/// and parameters (which must change none of the outputs).
+fn same_model_swap(dir: &Path, at: f64) -> (PathBuf, PathBuf) {
+    let swap = format!("[[swap]]\nat = {at:?}\nmodel = \"oldroyd-b\"\nlambda = 4.0\n");
+    (
+        scene(dir, "plain", "oldroyd-b", 3.0, ""),
+        scene(dir, "swapped", "oldroyd-b", 3.0, &swap),
+    )
+}
+
 #[test]
 fn a_scheduled_swap_to_the_same_model_changes_nothing() {
     watchdog("same-model swap", || {
         let prefix = unique_prefix("swsame");
         let dir = TempDir::new("swsame");
-        let plain = scene(dir.path(), "plain", "oldroyd-b", 3.0, "");
-        let swapped = scene(
-            dir.path(),
-            "swapped",
-            "oldroyd-b",
-            3.0,
-            "[[swap]]\nat = 1.0\nmodel = \"oldroyd-b\"\nlambda = 4.0\n",
-        );
+        let (plain, swapped) = same_model_swap(dir.path(), 1.0);
         let refd = dir.path().join("ref");
         run(&prefix, &plain, &refd, "0");
         for w in ["0", "2"] {
@@ -121,14 +124,7 @@ fn workers_start_after_the_executable_was_replaced() {
     watchdog("deleted executable", || {
         let prefix = unique_prefix("swdel");
         let dir = TempDir::new("swdel");
-        let plain = scene(dir.path(), "plain", "oldroyd-b", 3.0, "");
-        let swapped = scene(
-            dir.path(),
-            "swapped",
-            "oldroyd-b",
-            3.0,
-            "[[swap]]\nat = 2.5\nmodel = \"oldroyd-b\"\nlambda = 4.0\n",
-        );
+        let (plain, swapped) = same_model_swap(dir.path(), 2.5);
         let refd = dir.path().join("ref");
         run(&prefix, &plain, &refd, "2");
         let copy = dir.path().join("mss-copy");
