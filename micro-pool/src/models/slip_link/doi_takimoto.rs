@@ -284,6 +284,17 @@ fn prefetch<T>(v: &[T], i: usize) {
     let _ = (v, i);
 }
 
+/// Prefetches the inline strands of chain c (`inl` slots of 3 floats each in `r`): a
+/// cache line every 16 floats and the last float, for an unaligned tail.
+#[inline(always)]
+fn prefetch_strands(r: &[f32], inl: usize, c: usize) {
+    let r0 = c * inl * 3;
+    for i in (0..3 * inl).step_by(16) {
+        prefetch(r, r0 + i);
+    }
+    prefetch(r, r0 + 3 * inl - 1);
+}
+
 /// A uniformly random unit vector.
 fn unit_vector(rng: &mut Stream) -> [Real; 3] {
     let z: Real = 2.0 * rng.random::<Real>() - 1.0;
@@ -589,8 +600,8 @@ impl Ensemble {
         let mut mt = [0.0f64; 6];
         let mut ma = [[0.0f32; LANES]; 6];
         // The first chains' strands at once (the loop below asks `STRAND_AHEAD` ahead).
-        for i in (0..STRAND_AHEAD * 3 * inl).step_by(16) {
-            prefetch(&self.r, i);
+        for c in 0..STRAND_AHEAD {
+            prefetch_strands(&self.r, inl, c);
         }
         let flush = |ma: &mut [[f32; LANES]; 6], mt: &mut [f64; 6]| {
             for (t, a) in mt.iter_mut().zip(ma.iter_mut()) {
@@ -610,10 +621,7 @@ impl Ensemble {
             // page), not by bandwidth or arithmetic: at the paper's working set under
             // shear this took the step from 51 to 40 ns per chain, where halving the
             // bytes (half-float strands, tried) gained 5 %.
-            let ahead = (c + STRAND_AHEAD) * 3 * inl;
-            for i in (0..3 * inl).step_by(16) {
-                prefetch(&self.r, ahead + i);
-            }
+            prefetch_strands(&self.r, inl, c + STRAND_AHEAD);
             let nb = (nl as usize).saturating_sub(1).div_ceil(LANES);
             let mut la = lanes::chain(&chunk[..nb.min(nb_inl) * 3 * LANES], &cf, &mut ma);
             if nb > nb_inl {
@@ -951,9 +959,9 @@ impl Ensemble {
         let mut ends = [(0u32, false); MAX];
         let mut n = 0;
         for c in 0..self.np {
-            let (sh, st) = (self.sh[c], self.st[c]);
-            if sh < 0.0 || st < 0.0 || sh > k.a_create || st > k.a_create {
+            if self.has_events(c, k) {
                 self.prefetch_chain(c);
+                let (sh, st) = (self.sh[c], self.st[c]);
                 if n < MAX && self.nl[c] > 0 && (sh < 0.0 || st < 0.0) {
                     ends[n] = (c as u32, sh < 0.0);
                     n += 1;
@@ -969,17 +977,21 @@ impl Ensemble {
         }
     }
 
+    /// Whether an end of chain c is out of bounds (negative, or longer than a_create):
+    /// the chain has events to resolve.
+    #[inline(always)]
+    fn has_events(&self, c: usize, k: &Consts) -> bool {
+        let (sh, st) = (self.sh[c], self.st[c]);
+        sh < 0.0 || st < 0.0 || sh > k.a_create || st > k.a_create
+    }
+
     /// Prefetches the inline tags and strands of chain c.
     #[inline(always)]
     fn prefetch_chain(&self, c: usize) {
-        let (t0, r0) = (c * self.inl, c * self.inl * 3);
+        let t0 = c * self.inl;
         prefetch(&self.tag, t0);
         prefetch(&self.tag, t0 + self.inl - 1);
-        // 16 floats per cache line; the last float as well, for an unaligned tail.
-        for i in (0..3 * self.inl).step_by(16) {
-            prefetch(&self.r, r0 + i);
-        }
-        prefetch(&self.r, r0 + 3 * self.inl - 1);
+        prefetch_strands(&self.r, self.inl, c);
     }
 
     /// Resolves the end events of chain c.
@@ -1058,8 +1070,7 @@ impl Ensemble {
         // and CR merges only shorten, so lmax stays an upper bound of every L.
         self.prefetch_events(k);
         for c in 0..self.np {
-            let (sh, st) = (self.sh[c], self.st[c]);
-            if sh < 0.0 || st < 0.0 || sh > k.a_create || st > k.a_create {
+            if self.has_events(c, k) {
                 self.events(c, k, rng);
             }
         }
