@@ -273,7 +273,12 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 }
 
 /// The Oldroyd-B channel of the SPH benchmark (3304 fluid particles), coupled through
-/// the pool: the whole step is measured, so SPH = step − round trip.
+/// the pool. The solver sends κ, computes the viscous Laplacian while the workers run
+/// (`Coupling::step_overlapped`), then waits: `exchange` is the macro's time in the
+/// exchange outside that overlapped work, SPH = step − exchange, and coupling = exchange
+/// − the part of the slowest worker's compute that the overlapped work did not hide.
+/// The same scene with the model in-process (`--workers 0` in the list) gives the step
+/// without any exchange, for comparison.
 fn channel(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
     use crate::solver::{Params, Solver};
     let cfg = crate::bench::channel_scene("oldroyd-b");
@@ -286,15 +291,40 @@ fn channel(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
         args.repeats.max(1)
     );
     println!(
-        "{:>8} {:>10} {:>9} {:>14} {:>17} {:>12} {:>15}",
+        "{:>8} {:>10} {:>9} {:>11} {:>13} {:>17} {:>12} {:>15}",
         "workers",
         "step µs",
         "SPH µs",
-        "round trip µs",
+        "exchange µs",
+        "overlapped µs",
         "worker compute µs",
         "coupling µs",
         "coupling share"
     );
+    let steps = args.repeats.max(1) * args.channel_steps as usize;
+    if args.workers.contains(&0) {
+        let mut inproc = InProcess::new(&cfg.raw.model, nf, cfg.raw.seed)?;
+        let mut solver = Solver::new(
+            Params::from_config(&cfg),
+            geom.clone(),
+            cfg.h,
+            inproc.eta0(),
+        );
+        for _ in 0..20 {
+            solver.step(&mut inproc)?;
+        }
+        let mut step = Vec::with_capacity(steps);
+        for _ in 0..steps {
+            let t0 = Instant::now();
+            solver.step(&mut inproc)?;
+            step.push(t0.elapsed().as_secs_f64() * 1e6);
+        }
+        println!(
+            "{:>8} {:>10.1}   (model in-process, no exchange)",
+            0,
+            median(&mut step)
+        );
+    }
     for &count in args.workers.iter().filter(|w| **w > 0) {
         let mut opts = PoolOptions::spawn(count, base_dir.join(format!("channel-w{count}")));
         opts.workers = WorkerSource::Spawn {
@@ -307,27 +337,37 @@ fn channel(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
         for _ in 0..20 {
             solver.step(&mut pool)?;
         }
-        let (mut step, mut sph, mut rt, mut comp, mut coup) =
-            (vec![], vec![], vec![], vec![], vec![]);
-        for _ in 0..args.repeats.max(1) * args.channel_steps as usize {
+        let mut f: [Vec<f64>; 6] = Default::default();
+        for _ in 0..steps {
             let t0 = Instant::now();
             solver.step(&mut pool)?;
             let total = t0.elapsed();
             let t = pool.last_timing();
-            step.push(total.as_secs_f64() * 1e6);
-            sph.push(total.saturating_sub(t.round_trip).as_secs_f64() * 1e6);
-            rt.push(t.round_trip.as_secs_f64() * 1e6);
-            comp.push(t.max_compute.as_secs_f64() * 1e6);
-            coup.push(t.round_trip.saturating_sub(t.max_compute).as_secs_f64() * 1e6);
+            let exchange = t.round_trip.saturating_sub(t.overlapped);
+            let unhidden = t.max_compute.saturating_sub(t.overlapped);
+            let us = |d: Duration| d.as_secs_f64() * 1e6;
+            for (v, x) in f.iter_mut().zip([
+                us(total),
+                us(total.saturating_sub(exchange)),
+                us(exchange),
+                us(t.overlapped),
+                us(t.max_compute),
+                us(exchange.saturating_sub(unhidden)),
+            ]) {
+                v.push(x);
+            }
         }
         pool.shutdown()?;
-        let (st, cp) = (median(&mut step), median(&mut coup));
+        let m: Vec<f64> = f.iter_mut().map(|v| median(v)).collect();
         println!(
-            "{count:>8} {st:>10.1} {:>9.1} {:>14.1} {:>17.1} {cp:>12.1} {:>13.2} %",
-            median(&mut sph),
-            median(&mut rt),
-            median(&mut comp),
-            100.0 * cp / st
+            "{count:>8} {:>10.1} {:>9.1} {:>11.1} {:>13.1} {:>17.1} {:>12.1} {:>13.2} %",
+            m[0],
+            m[1],
+            m[2],
+            m[3],
+            m[4],
+            m[5],
+            100.0 * m[5] / m[0]
         );
     }
     Ok(())

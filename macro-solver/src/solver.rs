@@ -432,8 +432,24 @@ impl Solver {
             dt: prm.dt,
             seed: prm.seed,
         };
+        // The viscous Laplacian needs no σ(p): it runs while the micro side computes.
+        let morris_lap = prm.viscous == ViscousOperator::Morris;
+        let (nb, vol, vel, norm, lap) = (
+            &self.nb,
+            &self.vol,
+            &self.vel_all,
+            &self.lap_norm,
+            &mut self.lap,
+        );
+        let mut laplacian = || {
+            if morris_lap {
+                lap.par_iter_mut()
+                    .enumerate()
+                    .for_each(|(i, l)| *l = morris::laplacian(i, nb, vol, vel) * norm[i]);
+            }
+        };
         coupling
-            .step(&ctx, &self.kappa, &mut self.sigma_p)
+            .step_overlapped(&ctx, &self.kappa, &mut self.sigma_p, &mut laplacian)
             .map_err(|cause| SolverError::Coupling { step, cause })?;
         let scale = (1.0 - prm.c2) / self.eta0_p;
         let (sp, kap, pr) = (&self.sigma_p, &self.kappa, &self.p);
@@ -470,15 +486,6 @@ impl Solver {
         );
         self.msph
             .solve(&self.nb, &self.vol, &self.t_all, true, &mut self.grad_t);
-
-        if prm.viscous == ViscousOperator::Morris {
-            let (nb, vol, vel) = (&self.nb, &self.vol, &self.vel_all);
-            let norm = &self.lap_norm;
-            self.lap
-                .par_iter_mut()
-                .enumerate()
-                .for_each(|(i, l)| *l = morris::laplacian(i, nb, vol, vel) * norm[i]);
-        }
 
         // Momentum, positions, shifting.
         let dt = prm.dt;

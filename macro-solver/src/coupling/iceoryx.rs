@@ -183,8 +183,11 @@ impl std::fmt::Display for WorkerInfo {
 /// Timing of the last step, as the coupling benchmark reads it.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepTiming {
-    /// From loaning κ to the last σ(p) copied in.
+    /// From loaning κ to the last σ(p) copied in (the overlapped macro work included).
     pub round_trip: Duration,
+    /// The macro work run between sending κ and waiting for σ(p)
+    /// ([`Coupling::step_overlapped`]); zero for a plain step.
+    pub overlapped: Duration,
     /// The slowest worker's time in its model.
     pub max_compute: Duration,
 }
@@ -970,36 +973,23 @@ impl IceoryxPool {
     }
 }
 
-impl Coupling for IceoryxPool {
-    fn model(&self) -> ModelKind {
-        self.params.kind()
-    }
-
-    fn eta0(&self) -> Real {
-        self.params.eta0()
-    }
-
-    fn relaxation_times(&self) -> RelaxationTimes {
-        self.params.relaxation_times()
-    }
-
-    fn step(
+impl IceoryxPool {
+    /// Loan κ of every particle, send it and wake the workers.
+    fn send_kappa(
         &mut self,
         ctx: &StepCtx,
         kappa: &[Mat3],
-        sigma: &mut [Mat3],
+        sigma_len: usize,
     ) -> Result<(), CouplingError> {
         self.ensure_usable()?;
         let n = self.particles;
-        if kappa.len() != n || sigma.len() != n {
+        if kappa.len() != n || sigma_len != n {
             return Err(err(format!(
-                "the pool holds {n} particles but got κ for {} and room for {} stresses",
+                "the pool holds {n} particles but got κ for {} and room for {sigma_len} stresses",
                 kappa.len(),
-                sigma.len()
             )));
         }
         check_kappa(self.params.kind(), ctx.step, kappa)?;
-        let t0 = Instant::now();
         let dim = if ipc::is_planar(kappa) { 2 } else { 3 };
         let mut sample = self
             .kappa_pub
@@ -1031,9 +1021,14 @@ impl Coupling for IceoryxPool {
             )));
         }
         self.wake_workers.notify().map_err(iox("notify workers"))?;
+        Ok(())
+    }
+
+    /// Wait for σ(p) of `step` from every worker and copy it into `sigma`; returns the
+    /// slowest worker's compute time.
+    fn collect_sigma(&mut self, step: u64, sigma: &mut [Mat3]) -> Result<Duration, CouplingError> {
         self.received.iter_mut().for_each(|r| *r = false);
         let mut max_compute = 0u64;
-        let step = ctx.step;
         self.wait_until(step, "σ(p)", |pool| {
             while let Some(s) = pool.sigma_sub.receive().map_err(iox("receive σ"))? {
                 let h = *s.user_header();
@@ -1049,9 +1044,49 @@ impl Coupling for IceoryxPool {
             }
             Ok(pool.received.iter().all(|r| *r))
         })?;
+        Ok(Duration::from_nanos(max_compute))
+    }
+}
+
+impl Coupling for IceoryxPool {
+    fn model(&self) -> ModelKind {
+        self.params.kind()
+    }
+
+    fn eta0(&self) -> Real {
+        self.params.eta0()
+    }
+
+    fn relaxation_times(&self) -> RelaxationTimes {
+        self.params.relaxation_times()
+    }
+
+    fn step(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+    ) -> Result<(), CouplingError> {
+        self.step_overlapped(ctx, kappa, sigma, &mut || {})
+    }
+
+    fn step_overlapped(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+        overlap: &mut dyn FnMut(),
+    ) -> Result<(), CouplingError> {
+        let t0 = Instant::now();
+        self.send_kappa(ctx, kappa, sigma.len())?;
+        let t1 = Instant::now();
+        overlap();
+        let overlapped = t1.elapsed();
+        let max_compute = self.collect_sigma(ctx.step, sigma)?;
         self.timing = StepTiming {
             round_trip: t0.elapsed(),
-            max_compute: Duration::from_nanos(max_compute),
+            overlapped,
+            max_compute,
         };
         Ok(())
     }

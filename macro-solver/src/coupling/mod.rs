@@ -81,6 +81,22 @@ pub trait Coupling {
         sigma: &mut [Mat3],
     ) -> Result<(), CouplingError>;
 
+    /// [`Self::step`], running `overlap` while the micro side computes: the macro work
+    /// of the step that needs no σ(p) (the viscous Laplacian). A transport that waits for
+    /// other processes sends κ, runs `overlap`, then waits, so the workers' wake-up and
+    /// compute hide behind it. Same numbers as `overlap(); step(..)`; the default does
+    /// just that.
+    fn step_overlapped(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+        overlap: &mut dyn FnMut(),
+    ) -> Result<(), CouplingError> {
+        overlap();
+        self.step(ctx, kappa, sigma)
+    }
+
     /// Molecular diagnostics of every fluid particle (on output steps).
     fn diagnostics(&mut self, out: &mut [Diagnostics]) -> Result<(), CouplingError>;
 

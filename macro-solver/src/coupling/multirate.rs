@@ -59,6 +59,15 @@ impl Coupling for MultiRate {
         kappa: &[Mat3],
         sigma: &mut [Mat3],
     ) -> Result<(), CouplingError> {
+        self.step_overlapped(ctx, kappa, sigma, &mut || {})
+    }
+    fn step_overlapped(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+        overlap: &mut dyn FnMut(),
+    ) -> Result<(), CouplingError> {
         for (s, k) in self.sum.iter_mut().zip(kappa) {
             *s += k;
         }
@@ -71,6 +80,8 @@ impl Coupling for MultiRate {
             self.count = 0;
             let dt = ctx.dt * self.every as Real / self.substeps as Real;
             let first = ctx.step / self.every * self.substeps;
+            // The macro work overlaps the first substep's exchange.
+            let mut pending = Some(overlap);
             for j in 0..self.substeps {
                 let sub = StepCtx {
                     step: first + j,
@@ -78,8 +89,13 @@ impl Coupling for MultiRate {
                     dt,
                     seed: ctx.seed,
                 };
-                self.inner.step(&sub, &avg, &mut self.held)?;
+                match pending.take() {
+                    Some(o) => self.inner.step_overlapped(&sub, &avg, &mut self.held, o)?,
+                    None => self.inner.step(&sub, &avg, &mut self.held)?,
+                }
             }
+        } else {
+            overlap();
         }
         sigma.copy_from_slice(&self.held);
         Ok(())
