@@ -192,6 +192,84 @@ fn workers_exit_by_themselves_when_the_macro_is_killed_and_leave_no_shared_memor
     })
 }
 
+/// The children of process `pid` (from /proc).
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut v: Vec<u32> = std::fs::read_dir("/proc")
+        .unwrap()
+        .filter_map(|e| e.ok()?.file_name().to_str()?.parse::<u32>().ok())
+        .filter(|p| {
+            std::fs::read_to_string(format!("/proc/{p}/stat")).is_ok_and(|st| {
+                // pid (comm) state ppid ...: comm may hold spaces, so split after ')'.
+                st.rsplit_once(')')
+                    .and_then(|(_, rest)| rest.split_whitespace().nth(1)?.parse::<u32>().ok())
+                    == Some(pid)
+            })
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn workers_still_building_their_model_exit_when_the_macro_is_killed() {
+    watchdog("kill the macro during equilibration", || {
+        let prefix = unique_prefix("kmeq");
+        let dir = TempDir::new("kmeq");
+        // The quickstart scene with an equilibration of hours: the workers are busy in it
+        // (outside their wait loop) when the macro dies.
+        let text = std::fs::read_to_string(root().join("configs/quickstart.toml"))
+            .unwrap()
+            .replace("time = 1500.0", "time = 1.0e7");
+        assert!(text.contains("time = 1.0e7"));
+        let cfg = dir.path().join("long-equilibration.toml");
+        std::fs::write(&cfg, text).unwrap();
+        let mut macro_ = mss_cmd(&prefix)
+            .args(["run", "--no-progress", "--workers", "2", "--out"])
+            .arg(dir.path().join("run"))
+            .arg(&cfg)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Wait for both worker processes.
+        let start = std::time::Instant::now();
+        let mut kids = Vec::new();
+        while kids.len() < 2 {
+            assert!(
+                start.elapsed() < std::time::Duration::from_secs(60),
+                "the macro spawned {kids:?} in a minute"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(50));
+            kids = children_of(macro_.id());
+        }
+        // Give them time to register and start building (the build takes hours).
+        std::thread::sleep(std::time::Duration::from_secs(3));
+        assert!(
+            kids.iter().all(|p| !has_exited(*p)),
+            "workers {kids:?} ended before the macro was killed"
+        );
+        kill9(macro_.id());
+        let _ = macro_.wait();
+        let killed = std::time::Instant::now();
+        let bound = std::time::Duration::from_secs(10);
+        while !kids.iter().all(|p| has_exited(*p)) && killed.elapsed() < bound {
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let took = killed.elapsed();
+        let orphans: Vec<u32> = kids.iter().copied().filter(|p| !has_exited(*p)).collect();
+        orphans.iter().for_each(|p| kill9(*p));
+        assert!(
+            orphans.is_empty(),
+            "workers {orphans:?} still ran {took:?} after their macro was killed during their equilibration"
+        );
+        eprintln!(
+            "workers exited {:.2} s after the macro was killed",
+            took.as_secs_f64()
+        );
+    })
+}
+
 #[test]
 fn a_killed_hand_started_worker_stops_the_run_naming_worker_and_step() {
     watchdog("kill an external worker", || {

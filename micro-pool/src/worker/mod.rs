@@ -458,6 +458,9 @@ impl Worker {
         let place = StatePlace::from_code(msg.place).ok_or_else(|| {
             WorkerError::Protocol(format!("unknown state place {} in Assign", msg.place))
         })?;
+        // Building the model can take minutes (slip-link equilibration, reading state
+        // files); the loop below sees no liveness tick meanwhile, so a watch does.
+        let watch = MacroWatch::start(&self.config, msg.macro_node, self.run);
         let model = match place {
             StatePlace::Initial => crate::build_model(&self.params, first, count, msg.seed)?,
             _ => {
@@ -474,6 +477,7 @@ impl Worker {
                 crate::restore_model(&self.params, first, count, msg.seed, &state)?
             }
         };
+        drop(watch);
         let s = &self.services;
         let kappa_sub = s
             .kappa
@@ -710,6 +714,58 @@ fn test_kill_hook(run_dir: &Path, index: u32, step: u64) {
     // SAFETY: kill(2) on this very process; no memory is touched.
     unsafe {
         libc::kill(libc::getpid(), libc::SIGKILL);
+    }
+}
+
+/// While a worker is busy outside its wait loop (building its model), a thread checks the
+/// macro's node every [`MacroWatch::EVERY`]; if the macro died or left, the worker exits
+/// at once with the code of [`WorkerExit::MacroGone`] instead of finishing minutes of
+/// work nobody waits for. (Its own node's resources are then reclaimed by the next run's
+/// dead-node cleanup, as after any crash.) Stopped and joined on drop.
+struct MacroWatch {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl MacroWatch {
+    const EVERY: Duration = Duration::from_millis(250);
+
+    fn start(config: &Config, macro_node: u128, run: RunId) -> Self {
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let (flag, config) = (stop.clone(), config.clone());
+        let thread = std::thread::spawn(move || {
+            while !flag.load(Ordering::Relaxed) {
+                let state = ipc::liveness(&config, macro_node);
+                if state != Liveness::Alive && !flag.load(Ordering::Relaxed) {
+                    eprintln!(
+                        "micro-worker {} (run {run}): the macro process is {} while this worker builds its model; exiting",
+                        std::process::id(),
+                        if state == Liveness::Dead {
+                            "dead"
+                        } else {
+                            "gone"
+                        },
+                    );
+                    std::process::exit(exit_code(&Ok(WorkerExit::MacroGone { last_step: None })));
+                }
+                std::thread::park_timeout(Self::EVERY);
+            }
+        });
+        MacroWatch {
+            stop,
+            thread: Some(thread),
+        }
+    }
+}
+
+impl Drop for MacroWatch {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            t.thread().unpark();
+            let _ = t.join();
+        }
     }
 }
 
