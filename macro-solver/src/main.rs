@@ -126,6 +126,10 @@ enum Command {
         /// Micro workers per run (default as for `mss run`).
         #[arg(long)]
         workers: Option<usize>,
+        /// A finished run of the same scene to add to the chart as it is (labelled by its
+        /// scene name, never rerun); repeatable.
+        #[arg(long = "run", value_name = "RUN_DIR")]
+        runs: Vec<PathBuf>,
         /// Where the runs, pareto.csv and pareto.png go.
         #[arg(long, default_value = "runs/pareto")]
         out: PathBuf,
@@ -326,6 +330,7 @@ fn main_inner() -> anyhow::Result<()> {
             variants,
             reference,
             workers,
+            runs,
             out,
         } => {
             let text = std::fs::read_to_string(&config)
@@ -342,6 +347,7 @@ fn main_inner() -> anyhow::Result<()> {
                 &variants,
                 reference.as_deref(),
                 workers,
+                &runs,
                 &out,
             )?;
             let refdir = reference.unwrap_or_else(|| rows[0].dir.clone());

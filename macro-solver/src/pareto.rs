@@ -344,14 +344,16 @@ pub struct Row {
 }
 
 /// Run the sweep: each variant of the config in `base_text` into `out/<name>-<label>`
-/// (reusing a finished run there when its config is the same), compared with
-/// `reference` (a run directory) or, without it, with the first variant.
+/// (reusing a finished run there when its config is the same), then the finished runs
+/// `extra` as they are, all compared with `reference` (a run directory) or, without it,
+/// with the first variant (the first of `extra` when there are no variants).
 pub fn sweep(
     base_text: &str,
     file: &str,
     variants: &[String],
     reference: Option<&Path>,
     workers: Option<usize>,
+    extra: &[PathBuf],
     out: &Path,
 ) -> anyhow::Result<Vec<Row>> {
     let base = Config::from_str(base_text, file)?;
@@ -384,6 +386,24 @@ pub fn sweep(
         let wall = s["wall_seconds"].as_f64().unwrap_or(f64::NAN);
         let cps = s["chain_steps_per_second"].as_f64().unwrap_or(f64::NAN);
         done.push((v.clone(), dir, wall, cps));
+    }
+    for dir in extra {
+        let path = dir.join("summary.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            anyhow::anyhow!(
+                "--run {}: {e} (a finished run has a summary.json)",
+                dir.display()
+            )
+        })?;
+        let s: serde_json::Value =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let label = s["scene"]
+            .as_str()
+            .map_or_else(|| dir.display().to_string(), |n| n.to_string());
+        let wall = s["wall_seconds"].as_f64().unwrap_or(f64::NAN);
+        let cps = s["chain_steps_per_second"].as_f64().unwrap_or(f64::NAN);
+        let v = Variant::parse("ref").map_err(anyhow::Error::msg)?;
+        done.push((Variant { label, ..v }, dir.clone(), wall, cps));
     }
     let refdir = match reference {
         Some(r) => r.to_path_buf(),
@@ -492,6 +512,33 @@ pub fn png(rows: &[Row], path: &Path, title: &str) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_finished_run_without_summary_is_refused_by_name() {
+        let base = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../configs/condition-ii-quick.toml"),
+        )
+        .unwrap();
+        let missing = std::env::temp_dir().join("mss-pareto-no-such-run");
+        let e = sweep(
+            &base,
+            "quick",
+            &[],
+            None,
+            None,
+            &[missing.clone()],
+            &std::env::temp_dir(),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("--run")
+                && e.contains(&missing.display().to_string())
+                && e.contains("summary.json"),
+            "{e}"
+        );
+    }
 
     #[test]
     fn variants_parse_and_refuse() {
