@@ -527,7 +527,7 @@ mod tests {
             &[],
             None,
             None,
-            &[missing.clone()],
+            std::slice::from_ref(&missing),
             &std::env::temp_dir(),
         )
         .unwrap_err()
