@@ -971,9 +971,7 @@ impl IceoryxPool {
         }
         ipc::cleanup_dead_nodes(&self.node);
     }
-}
 
-impl IceoryxPool {
     /// Loan κ of every particle, send it and wake the workers.
     fn send_kappa(
         &mut self,
