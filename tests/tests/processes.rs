@@ -210,63 +210,103 @@ fn children_of(pid: u32) -> Vec<u32> {
     v
 }
 
+/// Start the quickstart scene with an equilibration of hours under `prefix` in `dir`;
+/// returns the macro and its two workers once both exist and are 3 s old.
+fn start_long_equilibration(
+    prefix: &str,
+    dir: &std::path::Path,
+) -> (std::process::Child, Vec<u32>) {
+    let text = std::fs::read_to_string(root().join("configs/quickstart.toml"))
+        .unwrap()
+        .replace("time = 1500.0", "time = 1.0e7");
+    assert!(text.contains("time = 1.0e7"));
+    let cfg = dir.join("long-equilibration.toml");
+    std::fs::write(&cfg, text).unwrap();
+    let mut macro_ = mss_cmd(prefix)
+        .args(["run", "--no-progress", "--workers", "2", "--out"])
+        .arg(dir.join("run"))
+        .arg(&cfg)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let mut kids = Vec::new();
+    while kids.len() < 2 {
+        if start.elapsed() > std::time::Duration::from_secs(60) {
+            let _ = macro_.kill();
+            panic!("the macro spawned {kids:?} in a minute");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        kids = children_of(macro_.id());
+    }
+    // Give them time to register and start building (the build takes hours).
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    assert!(
+        kids.iter().all(|p| !has_exited(*p)),
+        "workers {kids:?} ended before the test acted"
+    );
+    (macro_, kids)
+}
+
+/// Wait up to 10 s for `pids` to exit; kill what is left and fail, naming `what`.
+fn exit_within_10s(pids: &[u32], what: &str) -> std::time::Duration {
+    let t0 = std::time::Instant::now();
+    let bound = std::time::Duration::from_secs(10);
+    while !pids.iter().all(|p| has_exited(*p)) && t0.elapsed() < bound {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let took = t0.elapsed();
+    let orphans: Vec<u32> = pids.iter().copied().filter(|p| !has_exited(*p)).collect();
+    orphans.iter().for_each(|p| kill9(*p));
+    assert!(
+        orphans.is_empty(),
+        "{what}: {orphans:?} still ran after {took:?}"
+    );
+    took
+}
+
 #[test]
 fn workers_still_building_their_model_exit_when_the_macro_is_killed() {
     watchdog("kill the macro during equilibration", || {
         let prefix = unique_prefix("kmeq");
         let dir = TempDir::new("kmeq");
-        // The quickstart scene with an equilibration of hours: the workers are busy in it
-        // (outside their wait loop) when the macro dies.
-        let text = std::fs::read_to_string(root().join("configs/quickstart.toml"))
-            .unwrap()
-            .replace("time = 1500.0", "time = 1.0e7");
-        assert!(text.contains("time = 1.0e7"));
-        let cfg = dir.path().join("long-equilibration.toml");
-        std::fs::write(&cfg, text).unwrap();
-        let mut macro_ = mss_cmd(&prefix)
-            .args(["run", "--no-progress", "--workers", "2", "--out"])
-            .arg(dir.path().join("run"))
-            .arg(&cfg)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        // Wait for both worker processes.
-        let start = std::time::Instant::now();
-        let mut kids = Vec::new();
-        while kids.len() < 2 {
-            assert!(
-                start.elapsed() < std::time::Duration::from_secs(60),
-                "the macro spawned {kids:?} in a minute"
-            );
-            std::thread::sleep(std::time::Duration::from_millis(50));
-            kids = children_of(macro_.id());
-        }
-        // Give them time to register and start building (the build takes hours).
-        std::thread::sleep(std::time::Duration::from_secs(3));
-        assert!(
-            kids.iter().all(|p| !has_exited(*p)),
-            "workers {kids:?} ended before the macro was killed"
-        );
+        let (mut macro_, kids) = start_long_equilibration(&prefix, dir.path());
         kill9(macro_.id());
         let _ = macro_.wait();
-        let killed = std::time::Instant::now();
-        let bound = std::time::Duration::from_secs(10);
-        while !kids.iter().all(|p| has_exited(*p)) && killed.elapsed() < bound {
-            std::thread::sleep(std::time::Duration::from_millis(20));
-        }
-        let took = killed.elapsed();
-        let orphans: Vec<u32> = kids.iter().copied().filter(|p| !has_exited(*p)).collect();
-        orphans.iter().for_each(|p| kill9(*p));
-        assert!(
-            orphans.is_empty(),
-            "workers {orphans:?} still ran {took:?} after their macro was killed during their equilibration"
+        let took = exit_within_10s(
+            &kids,
+            "workers of a macro killed during their equilibration",
         );
         eprintln!(
             "workers exited {:.2} s after the macro was killed",
             took.as_secs_f64()
         );
+    })
+}
+
+#[test]
+fn a_worker_still_building_its_model_ends_on_sigterm() {
+    watchdog("SIGTERM a worker during equilibration", || {
+        let prefix = unique_prefix("tmeq");
+        let dir = TempDir::new("tmeq");
+        let (mut macro_, kids) = start_long_equilibration(&prefix, dir.path());
+        signal(kids[0], libc::SIGTERM);
+        let took = exit_within_10s(&kids[..1], "a worker sent SIGTERM during its equilibration");
+        eprintln!(
+            "the worker exited {:.2} s after SIGTERM",
+            took.as_secs_f64()
+        );
+        // End the rest: the other worker (and any replacement the macro started) leaves
+        // with its macro.
+        let others: Vec<u32> = children_of(macro_.id())
+            .into_iter()
+            .filter(|p| *p != kids[0])
+            .collect();
+        kill9(macro_.id());
+        let _ = macro_.wait();
+        let _ = exit_within_10s(&others, "the other workers after their macro was killed");
     })
 }
 

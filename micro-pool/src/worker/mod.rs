@@ -718,9 +718,10 @@ fn test_kill_hook(run_dir: &Path, index: u32, step: u64) {
 }
 
 /// While a worker is busy outside its wait loop (building its model), a thread checks the
-/// macro's node every [`MacroWatch::EVERY`]; if the macro died or left, the worker exits
-/// at once with the code of [`WorkerExit::MacroGone`] instead of finishing minutes of
-/// work nobody waits for. (Its own node's resources are then reclaimed by the next run's
+/// macro's node and the termination flag every [`MacroWatch::EVERY`]; if the macro died
+/// or left, or SIGINT/SIGTERM came, the worker exits at once with the code of
+/// [`WorkerExit::MacroGone`] (resp. [`WorkerExit::Terminated`]) instead of finishing
+/// minutes of work nobody waits for. (Its own node's resources are then reclaimed by the next run's
 /// dead-node cleanup, as after any crash.) Stopped and joined on drop.
 struct MacroWatch {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
@@ -736,6 +737,15 @@ impl MacroWatch {
         let (flag, config) = (stop.clone(), config.clone());
         let thread = std::thread::spawn(move || {
             while !flag.load(Ordering::Relaxed) {
+                // SIGINT/SIGTERM land in iceoryx2's handler (installed with the WaitSet),
+                // which only sets a flag: the build would swallow them.
+                if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+                    eprintln!(
+                        "micro-worker {} (run {run}): terminated by signal while building its model",
+                        std::process::id(),
+                    );
+                    std::process::exit(exit_code(&Ok(WorkerExit::Terminated)));
+                }
                 let state = ipc::liveness(&config, macro_node);
                 if state != Liveness::Alive && !flag.load(Ordering::Relaxed) {
                     eprintln!(
