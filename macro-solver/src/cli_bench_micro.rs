@@ -39,6 +39,10 @@ pub struct MicroArgs {
     /// a-create (a).
     #[arg(long, default_value_t = 4.0 / 3.0)]
     pub a_create: f64,
+    /// Strain since the last strand pass below which a step under flow keeps the
+    /// cached contour lengths and stress moment (0: a pass every step).
+    #[arg(long, default_value_t = 1e-3)]
+    pub strand_strain: f64,
 }
 
 /// Runs `mss bench micro` and prints the figures.
@@ -50,6 +54,7 @@ pub fn run(a: &MicroArgs) -> anyhow::Result<()> {
     );
     let mut params = SlipLinkParams::new(a.z0, a.chains);
     params.a_create = a.a_create;
+    params.strand_strain = a.strand_strain;
     params.validate()?;
     let b = MicroBench {
         params,

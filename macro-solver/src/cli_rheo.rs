@@ -20,6 +20,10 @@ pub struct Common {
     /// Give each end half of the CR merge defect.
     #[arg(long)]
     pub cr_defect_to_ends: bool,
+    /// Strain since the last strand pass below which a step under flow keeps the
+    /// cached contour lengths and stress moment (0: a pass every step).
+    #[arg(long, default_value_t = 1e-3)]
+    pub strand_strain: f64,
     /// Chains per ensemble.
     #[arg(long, default_value_t = 500)]
     pub chains: usize,
@@ -45,6 +49,7 @@ impl Common {
         let mut p = SlipLinkParams::new(self.z0, self.chains);
         p.a_create = self.a_create;
         p.cr_defect_to_ends = self.cr_defect_to_ends;
+        p.strand_strain = self.strand_strain;
         p.validate()?;
         Ok(p)
     }
@@ -225,7 +230,7 @@ pub fn run(args: RheoArgs) -> anyhow::Result<()> {
                 "z_sd": r.z_sd, "z_sd_err": r.z_sd_err, "var_over_mean": r.var_over_mean,
                 "strand_mean": r.strand_mean, "s_end_mean": r.s_end_mean,
                 "l_mean": r.l_mean, "l_sd": r.l_sd,
-                "sigma_eq": r.sigma_eq, "sigma_eq_err": r.sigma_eq_err, "s_diag": r.s_diag,
+                "sigma_eq": r.sigma_eq, "sigma_eq_err": r.sigma_eq_err, "s_diag": r.s_diag, "s_diag_err": r.s_diag_err,
                 "hooking_raw": r.hooking_raw, "hooking_survived": r.hooking_survived,
                 "dehooking": r.dehooking, "samples": r.samples,
                 "statistics": format!("{} ensembles × {} chains, {} samples every {} τe after {} τe, Δt = {}",

@@ -45,12 +45,19 @@ pub const DOMAIN_INIT: u64 = 1;
 /// Domain of the random numbers of a model's time step.
 pub const DOMAIN_STEP: u64 = 2;
 
-/// Standard normal variates drawn in bulk from a stream: the keystream is read 64 words
-/// at a time and turned into normals by the ziggurat method (Marsaglia & Tsang, J. Stat.
-/// Softw. 5 (2000) 8; 256 layers as in Doornik 2005), which costs a table look-up and a
-/// compare for 99 % of draws. Deterministic: the same stream gives the same normals.
+/// Standard normal variates drawn in bulk from a stream: the keystream is read 128
+/// 32-bit words at a time and turned into normals by the ziggurat method (Marsaglia &
+/// Tsang, J. Stat. Softw. 5 (2000) 8; 256 layers as in Doornik 2005), which costs a table
+/// look-up and a compare for 99 % of draws. Deterministic: the same stream gives the same
+/// normals.
+///
+/// One 32-bit word per draw: 8 bits pick the layer and 24 bits the position in it, so a
+/// normal is resolved to 2⁻²³ of its layer's width (≤ 4e-7), far below anything the
+/// Brownian increments of the models resolve, and the keystream (the cost of the random
+/// numbers) is half that of 64-bit draws. The rare wedge and tail tests use 32-bit
+/// uniforms.
 pub struct Normals {
-    buf: [u64; 64],
+    buf: [u32; 128],
     pos: usize,
     t: &'static ZigTables,
 }
@@ -87,8 +94,8 @@ impl Normals {
     /// An empty buffer: the first draw reads the stream.
     pub fn new() -> Self {
         Normals {
-            buf: [0; 64],
-            pos: 64,
+            buf: [0; 128],
+            pos: 128,
             t: zig_tables(),
         }
     }
@@ -101,26 +108,31 @@ impl Normals {
     }
 
     #[inline(always)]
-    fn word(&mut self, rng: &mut Stream) -> u64 {
-        if self.pos >= 64 {
+    fn word(&mut self, rng: &mut Stream) -> u32 {
+        if self.pos >= 128 {
             self.refill(rng);
         }
-        let w = self.buf[self.pos & 63];
+        let w = self.buf[self.pos & 127];
         self.pos += 1;
         w
     }
 
+    /// A uniform in [0, 1) on a 2⁻³² grid.
     fn uniform(&mut self, rng: &mut Stream) -> f64 {
-        (self.word(rng) >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        self.word(rng) as f64 * (1.0 / (1u64 << 32) as f64)
+    }
+
+    /// The layer (low 8 bits) and a uniform in [−1, 1) from the top 24 bits of a word.
+    #[inline(always)]
+    fn split(bits: u32) -> (usize, f64) {
+        let u = (bits >> 8) as f64 * (1.0 / (1u32 << 23) as f64) - 1.0;
+        ((bits & 0xff) as usize, u)
     }
 
     /// One N(0, 1) variate.
     #[inline(always)]
     pub fn sample(&mut self, rng: &mut Stream) -> f64 {
-        let bits = self.word(rng);
-        let i = (bits & 0xff) as usize;
-        // Top 52 bits as a uniform in [-1, 1).
-        let u = f64::from_bits(0x4000_0000_0000_0000 | (bits >> 12)) - 3.0;
+        let (i, u) = Self::split(self.word(rng));
         let x = u * self.t.x[i];
         if x.abs() < self.t.x[i + 1] {
             return x;
@@ -147,9 +159,7 @@ impl Normals {
             if t.f[i + 1] + (t.f[i] - t.f[i + 1]) * self.uniform(rng) < (-0.5 * x * x).exp() {
                 return x;
             }
-            let bits = self.word(rng);
-            i = (bits & 0xff) as usize;
-            u = f64::from_bits(0x4000_0000_0000_0000 | (bits >> 12)) - 3.0;
+            (i, u) = Self::split(self.word(rng));
             x = u * t.x[i];
             if x.abs() < t.x[i + 1] {
                 return x;

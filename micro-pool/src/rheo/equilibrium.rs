@@ -70,6 +70,11 @@ pub struct EquilibriumResult {
     pub stress_mean: [Real; 6],
     /// Orientation S = ⟨Σ r rᵀ/|r|⟩ / ⟨Σ|r|⟩: diagonal (1/3 each when isotropic).
     pub s_diag: [Real; 3],
+    /// Standard error of each diagonal of S if the melt is isotropic, from the scatter of
+    /// the off-diagonals of every ensemble's S about 0: for isotropic directions
+    /// var(u_x u_y) = 1/15 is 3/4 of var(u_x²) = 4/45, whatever the strand lengths and
+    /// their correlation in time, so err = sqrt(4/3 · ⟨S_offdiag²⟩ / ensembles).
+    pub s_diag_err: Real,
     /// Raw hooking rate (every creation) per chain per τe.
     pub hooking_raw: Real,
     /// Hookings that survived `hook-survival`, per chain per τe.
@@ -109,6 +114,7 @@ pub fn run(cfg: &EquilibriumConfig, mut progress: impl FnMut(Real)) -> Equilibri
     let mut sh: Vec<Real> = Vec::new();
     let mut per_ens_z: Vec<(Real, Real, Real)> = vec![(0.0, 0.0, 0.0); k]; // Σz, Σz², n
     let mut per_ens_sig: Vec<Real> = vec![0.0; k];
+    let mut per_ens_off: Vec<[Real; 3]> = vec![[0.0; 3]; k];
     let (mut ssum, mut scount, mut send, mut ecount) = (0.0, 0.0, 0.0, 0.0);
     let (mut lsum, mut l2sum) = (0.0, 0.0);
     let mut stress = [0.0; 6];
@@ -132,6 +138,13 @@ pub fn run(cfg: &EquilibriumConfig, mut progress: impl FnMut(Real)) -> Equilibri
                 *s += v;
             }
             per_ens_sig[ie] += raw.trace() / 3.0;
+            let tr = raw.trace();
+            for (o, v) in per_ens_off[ie]
+                .iter_mut()
+                .zip([raw[(0, 1)], raw[(0, 2)], raw[(1, 2)]])
+            {
+                *o += v / tr;
+            }
             e.for_each_chain(|z, h, t, strands| {
                 if zh.len() <= z {
                     zh.resize(z + 1, 0.0);
@@ -217,6 +230,15 @@ pub fn run(cfg: &EquilibriumConfig, mut progress: impl FnMut(Real)) -> Equilibri
             stress_mean[1] / tr,
             stress_mean[2] / tr,
         ],
+        s_diag_err: {
+            let ms: Real = per_ens_off
+                .iter()
+                .flatten()
+                .map(|o| (o / ns).powi(2))
+                .sum::<Real>()
+                / (3 * k).max(1) as Real;
+            (4.0 / 3.0 * ms / k.max(1) as Real).sqrt()
+        },
         hooking_raw: rate(&|c| c.hooks_raw),
         hooking_survived: rate(&|c| c.hooks_survived),
         dehooking: rate(&|c| c.dehooks),

@@ -24,21 +24,35 @@
 //! read but not written in a step, and f32 storage loses no small increments: a strand is
 //! rounded to f32 only when it is created, split, merged or rebased (F applied to all
 //! strands and reset to I when max|F − I| > [`REBASE`]). Splits and merges are linear, so
-//! they commute with F; a new strand of physical vector u is stored as F⁻¹ u.
+//! they commute with F; a new strand of physical vector u is stored as F_pass⁻¹ u (below).
 //!
 //! # Step (per particle, chains in index order, one RNG stream)
 //!
 //! 1. F ← exp(κΔt) F (and rebase if needed).
-//! 2. Strand pass (only when κ ≠ 0, or every [`REFRESH`] quiescent steps): per chain
-//!    lsum = Σ|F r_k| and the moment M = Σ r rᵀ/|F r| (reference frame); the stress is
-//!    F M Fᵀ. At κ = 0 nothing in the strands changes except by events, which update lsum
-//!    and M incrementally, so the pass is skipped.
+//! 2. Strand pass: per chain lsum = Σ|F r_k| and the moment M = Σ r rᵀ/|F r| (reference
+//!    frame); the stress is F M Fᵀ. It records F_pass = F. Between passes, events update
+//!    lsum and M incrementally with the lengths |F_pass r|, so both stay exact for
+//!    F_pass. At κ = 0 nothing in the strands changes except by events, so no pass is
+//!    needed (one catches up after a flow stops, and one every [`REFRESH`] quiescent
+//!    steps bounds the drift of the incremental sums). Under flow a pass is made once the
+//!    strain since the last, max|F F_pass⁻¹ − I|, exceeds `strand_strain` (default 1e-3;
+//!    0: every step). In between, the stress F M Fᵀ carries the affine deformation
+//!    exactly and only the weights 1/|F_pass r| and the contour lengths the ends see lag,
+//!    by at most that strain relative: at γ̇τe = 1e-2 and Δt = 0.005 a pass every 20
+//!    steps, which halves the cost of a step under shear (the pass reads every strand:
+//!    at the paper's working set it is bound by memory latency). Tests: the stress stays
+//!    within 1.5 strand_strain Σ|r| of an exact sum at every step, and steady shear is
+//!    unchanged within its statistics (README, "The slip-link model").
 //! 3. Ends (eqs 5–7): L = lsum + sh + st (after the affine step), two normals per chain:
 //!    ΔL_na = −(L − L0)Δt/τR + sqrt(2a²Δt/(3Z0τe)) w_L,
 //!    sh += ½ΔL_na + sqrt(2DcΔt) w_s, st += ½ΔL_na − sqrt(2DcΔt) w_s.
-//! 4. Events, chain by chain: end removal while an end is negative (with constraint
-//!    release of the partner), creation while an end exceeds a_create (with partner
-//!    insertion). See the module docs of `slip_link` for every choice.
+//!    The same loop lists the chains whose ends leave [0, a_create].
+//! 4. Events of the listed chains in index order: end removal while an end is negative
+//!    (with constraint release of the partner), creation while an end exceeds a_create
+//!    (with partner insertion). Their cache lines (and the partners' of the end links,
+//!    and a first set of candidate partners for the creations, drawn ahead from the
+//!    stream) are prefetched together first. See the module docs of `slip_link` for
+//!    every choice.
 //! 5. σ = F M Fᵀ / Np − σ_eq I (per-chain normalisation).
 
 use crate::math::{Mat3, Real};
@@ -57,6 +71,8 @@ pub const REBASE: Real = 0.25;
 pub const REFRESH: u32 = 512;
 /// How many chains ahead the strand pass prefetches strands.
 pub const STRAND_AHEAD: usize = 16;
+/// How many chains ahead the end update prefetches sh, st and lsum.
+pub const ENDS_AHEAD: usize = 64;
 /// Chains per f32 partial sum of the stress moment in the strand pass.
 pub const FLUSH: usize = 16;
 
@@ -159,6 +175,9 @@ pub struct Consts {
     pub survival: Real,
     /// Isotropic equilibrium stress per chain subtracted from σ (σe).
     pub sigma_eq: Real,
+    /// Strain since the last strand pass (max |F F_pass⁻¹ − I|) up to which a step under
+    /// flow keeps the cached lsum and M instead of a new pass; 0: a pass every such step.
+    pub strand_strain: Real,
 }
 
 /// A hooking waiting to prove it survives.
@@ -169,6 +188,41 @@ struct Pending {
     /// Birth time in f32 (8-byte entries; ~1e-3 τe resolution at t = 1e4 τe, far below
     /// the survival time).
     born: f32,
+}
+
+/// The partner-candidate words of a step's hookings drawn from the stream ahead of the
+/// events (so their chains can be prefetched); drawn in order, then the stream.
+struct Candidates {
+    w: [u64; Candidates::MAX],
+    n: usize,
+    pos: usize,
+}
+
+impl Candidates {
+    const MAX: usize = 64;
+
+    fn ahead(rng: &mut Stream, n: usize) -> Self {
+        let n = n.min(Self::MAX);
+        let mut w = [0u64; Self::MAX];
+        for x in &mut w[..n] {
+            *x = rng.next_u64();
+        }
+        Candidates { w, n, pos: 0 }
+    }
+
+    fn words(&self) -> &[u64] {
+        &self.w[..self.n]
+    }
+
+    #[inline]
+    fn next(&mut self, rng: &mut Stream) -> u64 {
+        if self.pos < self.n {
+            self.pos += 1;
+            self.w[self.pos - 1]
+        } else {
+            rng.next_u64()
+        }
+    }
 }
 
 /// Event counters of one particle (cumulative since the ensemble was made or imported).
@@ -207,11 +261,16 @@ pub struct Ensemble {
     xr: Vec<f32>,
     xtag: Vec<u16>,
     xfree: Vec<u32>,
-    pair: Vec<[u16; 2]>,
-    gen_: Vec<u16>,
+    /// Per pair tag: its two chains and a generation counter bumped when the pair dies
+    /// (one 6-byte entry, so a removal reads and bumps one cache line).
+    pair: Vec<[u16; 3]>,
     free: Vec<u16>,
     f: [Real; 9],
     m: [Real; 6],
+    /// F at the last strand pass: lsum and M count every strand r with |F_pass r| (the
+    /// events too), so they are exact for F_pass; F_pass = F except between lazy passes
+    /// (`Consts::strand_strain`).
+    fpass: [Real; 9],
     quiet: u32,
     lmax: Real,
     pending: VecDeque<Pending>,
@@ -295,6 +354,50 @@ fn prefetch_strands(r: &[f32], inl: usize, c: usize) {
     prefetch(r, r0 + 3 * inl - 1);
 }
 
+/// Strand blocks of [`LANES`] strands that a chain with `nl` links uses.
+#[inline(always)]
+fn blocks_of(nl: u8) -> usize {
+    (nl as usize).saturating_sub(1).div_ceil(LANES)
+}
+
+/// The ends update (eqs 5–7) of a run of chains: `w` holds two normals per chain, `q` is
+/// (L0, Δt/τR, the contour noise, the sliding noise, a_create). Returns the largest L
+/// and the summed half non-affine contour change; pushes the chains (numbered from
+/// `c0`) whose ends leave [0, a_create]. A function of its own so that its running max
+/// and sum stay in registers.
+#[inline(never)]
+fn ends_chunk(
+    [sh, st]: [&mut [Real]; 2],
+    ls: &[Real],
+    w: &[Real],
+    q: [Real; 5],
+    c0: u32,
+    evs: &mut Vec<u32>,
+) -> (Real, Real) {
+    let [l0, relax, sl, ss, a] = q;
+    let (mut lmax, mut gain) = (0.0, 0.0);
+    for (i, (((h, t), l), ww)) in sh
+        .iter_mut()
+        .zip(st.iter_mut())
+        .zip(ls)
+        .zip(w.chunks_exact(2))
+        .enumerate()
+    {
+        let half = 0.5 * (-(*l + *h + *t - l0) * relax + sl * ww[0]);
+        gain += half;
+        *h += half + ss * ww[1];
+        *t += half - ss * ww[1];
+        let lc = *l + *h + *t;
+        if lc > lmax {
+            lmax = lc;
+        }
+        if *h < 0.0 || *t < 0.0 || *h > a || *t > a {
+            evs.push(c0 + i as u32);
+        }
+    }
+    (lmax, gain)
+}
+
 /// A uniformly random unit vector.
 fn unit_vector(rng: &mut Stream) -> [Real; 3] {
     let z: Real = 2.0 * rng.random::<Real>() - 1.0;
@@ -328,10 +431,10 @@ impl Ensemble {
             xtag: Vec::new(),
             xfree: Vec::new(),
             pair: Vec::new(),
-            gen_: Vec::new(),
             free: Vec::new(),
             f: arr9(&Mat3::identity()),
             m: [0.0; 6],
+            fpass: arr9(&Mat3::identity()),
             quiet: 0,
             lmax: 0.0,
             pending: VecDeque::new(),
@@ -389,8 +492,7 @@ impl Ensemble {
             let (a, b) = (slots[2 * p], slots[2 * p + 1]);
             e.set_tag(a.0 as usize, a.1 as usize, p as u16);
             e.set_tag(b.0 as usize, b.1 as usize, p as u16);
-            e.pair.push([a.0 as u16, b.0 as u16]);
-            e.gen_.push(0);
+            e.pair.push([a.0 as u16, b.0 as u16, 0]);
         }
         e.refresh();
         e
@@ -423,8 +525,8 @@ impl Ensemble {
             + 4 * (self.r.capacity() + self.xr.capacity())
             + 2 * (self.tag.capacity() + self.xtag.capacity())
             + 4 * (self.ext.capacity() + self.xfree.capacity())
-            + 4 * self.pair.capacity()
-            + 2 * (self.gen_.capacity() + self.free.capacity())
+            + 6 * self.pair.capacity()
+            + 2 * self.free.capacity()
             + std::mem::size_of::<Pending>() * self.pending.capacity()
     }
 
@@ -472,7 +574,8 @@ impl Ensemble {
 
     /// The two chains of pair `tag`.
     pub fn pair_chains(&self, tag: u16) -> [u16; 2] {
-        self.pair[tag as usize]
+        let [a, b, _] = self.pair[tag as usize];
+        [a, b]
     }
 
     /// Physical strand vector k of chain c (F r).
@@ -534,13 +637,29 @@ impl Ensemble {
         self.coarse = on;
     }
 
-    /// Stores the physical vector u as strand k of chain c (reference frame F⁻¹ u).
+    /// Stores u as strand k of chain c in the frame of the last strand pass (reference
+    /// F_pass⁻¹ u): it then counts in lsum and M with its length |u| exactly. F_pass = F
+    /// except between lazy passes, where the new strand is as if made at that pass.
     fn set_strand(&mut self, c: usize, k: usize, u: [Real; 3]) {
-        let fi = m3(&self.f)
+        let fi = m3(&self.fpass)
             .try_inverse()
             .expect("deformation is invertible");
         let r = apply(&arr9(&fi), u);
         self.put_ref(c, k, r);
+    }
+
+    /// The strain since the last strand pass: max |F F_pass⁻¹ − I|.
+    fn strain_since_pass(&self) -> Real {
+        let inv = m3(&self.fpass)
+            .try_inverse()
+            .expect("deformation is invertible");
+        (m3(&self.f) * inv - Mat3::identity()).amax()
+    }
+
+    /// |F_pass r| of strand k of chain c: its length as lsum and M count it.
+    #[inline]
+    fn pass_len(&self, c: usize, k: usize) -> Real {
+        norm(apply(&self.fpass, self.ref_strand(c, k)))
     }
 
     /// |F r| of strand k of chain c, from its stored (rounded) components.
@@ -576,6 +695,7 @@ impl Ensemble {
         }
         self.m = m;
         self.quiet = 0;
+        self.fpass = self.f;
     }
 
     /// The strand pass of a step: lsum per chain and M, in f32 lanes from C = FᵀF.
@@ -596,10 +716,10 @@ impl Ensemble {
             (2.0 * cm[(1, 2)]) as f32,
         ];
         let (inl, xcap) = (self.inl, self.xcap);
-        let nb_inl = inl / LANES;
         let mut mt = [0.0f64; 6];
         let mut ma = [[0.0f32; LANES]; 6];
         // The first chains' strands at once (the loop below asks `STRAND_AHEAD` ahead).
+        let nb_inl = inl / LANES;
         for c in 0..STRAND_AHEAD {
             prefetch_strands(&self.r, inl, c);
         }
@@ -622,7 +742,7 @@ impl Ensemble {
             // shear this took the step from 51 to 40 ns per chain, where halving the
             // bytes (half-float strands, tried) gained 5 %.
             prefetch_strands(&self.r, inl, c + STRAND_AHEAD);
-            let nb = (nl as usize).saturating_sub(1).div_ceil(LANES);
+            let nb = blocks_of(nl);
             let mut la = lanes::chain(&chunk[..nb.min(nb_inl) * 3 * LANES], &cf, &mut ma);
             if nb > nb_inl {
                 let o = (self.ext[c] as usize - 1) * xcap * 3;
@@ -639,6 +759,7 @@ impl Ensemble {
         flush(&mut ma, &mut mt);
         self.m = mt;
         self.quiet = 0;
+        self.fpass = self.f;
     }
 
     /// Makes room for `links` slip-links (and strands) on chain c: an overflow block when
@@ -729,7 +850,7 @@ impl Ensemble {
     /// Subtracts strand k of chain c from lsum and M, returning its length.
     fn forget_strand(&mut self, c: usize, k: usize) -> Real {
         let r = self.ref_strand(c, k);
-        let len = norm(apply(&self.f, r));
+        let len = norm(apply(&self.fpass, r));
         self.lsum[c] -= len;
         add_moment(&mut self.m, r, len, -1.0);
         len
@@ -738,7 +859,7 @@ impl Ensemble {
     /// Adds strand k of chain c to lsum and M.
     fn count_strand(&mut self, c: usize, k: usize) {
         let r = self.ref_strand(c, k);
-        let len = norm(apply(&self.f, r));
+        let len = norm(apply(&self.fpass, r));
         self.lsum[c] += len;
         add_moment(&mut self.m, r, len, 1.0);
     }
@@ -751,17 +872,18 @@ impl Ensemble {
                     self.pair.len() < u16::MAX as usize,
                     "more than 65535 slip-link pairs in one particle"
                 );
-                self.pair.push([0, 0]);
-                self.gen_.push(0);
+                self.pair.push([0, 0, 0]);
                 (self.pair.len() - 1) as u16
             }
         };
-        self.pair[t as usize] = [a as u16, b as u16];
+        let p = &mut self.pair[t as usize];
+        (p[0], p[1]) = (a as u16, b as u16);
         t
     }
 
     fn free_tag(&mut self, t: u16) {
-        self.gen_[t as usize] = self.gen_[t as usize].wrapping_add(1);
+        let p = &mut self.pair[t as usize];
+        p[2] = p[2].wrapping_add(1);
         self.free.push(t);
     }
 
@@ -799,7 +921,7 @@ impl Ensemble {
             self.remove_strand_slot(c, j);
             self.remove_tag(c, j);
             self.count_strand(c, j - 1);
-            let defect = la + lb - self.strand_len(c, j - 1);
+            let defect = la + lb - self.pass_len(c, j - 1);
             if k.defect_to_ends {
                 self.sh[c] += 0.5 * defect;
                 self.st[c] += 0.5 * defect;
@@ -829,7 +951,7 @@ impl Ensemble {
             self.remove_strand_slot(c, n - 2);
             self.remove_tag(c, n - 1);
         }
-        let [a, b] = self.pair[t as usize];
+        let [a, b, _] = self.pair[t as usize];
         let d = if a as usize == c {
             b as usize
         } else {
@@ -845,13 +967,18 @@ impl Ensemble {
 
     /// Draws the partner chain (≠ c, ∝ its L, with at least one strand) and strand (∝ its
     /// length). None if no chain qualifies.
-    fn draw_partner(&self, c: usize, rng: &mut Stream) -> Option<(usize, usize)> {
+    fn draw_partner(
+        &self,
+        c: usize,
+        rng: &mut Stream,
+        cand: &mut Candidates,
+    ) -> Option<(usize, usize)> {
         let pick_strand = |d: usize, rng: &mut Stream| -> usize {
             let ns = self.nl[d] as usize - 1;
             let u = rng.random::<Real>() * self.lsum[d];
             let mut acc = 0.0;
             for s in 0..ns {
-                acc += self.strand_len(d, s);
+                acc += self.pass_len(d, s);
                 if u < acc {
                     return s;
                 }
@@ -860,9 +987,10 @@ impl Ensemble {
         };
         let lmax = self.lmax.max(1e-300);
         for _ in 0..64 {
-            let d = (rng.next_u64() % (self.np as u64 - 1)) as usize;
-            let d = if d >= c { d + 1 } else { d };
-            if self.nl[d] < 2 {
+            // Uniform over all chains, c itself rejected like an unfit candidate: the
+            // candidate chain is then known from the word alone (prefetch_events).
+            let d = (cand.next(rng) % self.np as u64) as usize;
+            if d == c || self.nl[d] < 2 {
                 continue;
             }
             if rng.random::<Real>() * lmax < self.contour(d) {
@@ -892,8 +1020,15 @@ impl Ensemble {
 
     /// Creates a slip-link at an end of chain c, with its partner. False if no partner
     /// chain exists (the creation waits for a later step).
-    fn hook(&mut self, c: usize, head: bool, k: &Consts, rng: &mut Stream) -> bool {
-        let Some((d, s)) = self.draw_partner(c, rng) else {
+    fn hook(
+        &mut self,
+        c: usize,
+        head: bool,
+        k: &Consts,
+        rng: &mut Stream,
+        cand: &mut Candidates,
+    ) -> bool {
+        let Some((d, s)) = self.draw_partner(c, rng, cand) else {
             return false;
         };
         // After the insertion each of c and d has one more link and strand: nl + 1 links
@@ -939,7 +1074,7 @@ impl Ensemble {
         self.counters.hooks_raw += 1;
         self.pending.push_back(Pending {
             tag: t,
-            gen_: self.gen_[t as usize],
+            gen_: self.pair[t as usize][2],
             born: self.counters.time as f32,
         });
         true
@@ -952,50 +1087,73 @@ impl Ensemble {
     /// a partner chain, which at the paper's working set are not in cache: one after the
     /// other these misses made up ~40 % of the step. Here the lines of every chain whose
     /// end is out of bounds, and of the partner of each end link about to be removed, are
-    /// prefetched together so the misses overlap. A hint only: the events below run
-    /// exactly as without it (hooking partners are drawn from the stream as they come).
-    fn prefetch_events(&self, k: &Consts) {
+    /// prefetched together so the misses overlap. A hooking's partner chain is random:
+    /// the first candidate words of the step's partner draws (two per end longer than
+    /// a_create, and two more) are read from the stream here, before the events, so their
+    /// chains can be prefetched too; the draws then take these words first and go on in
+    /// the stream after them. Which words are drawn ahead depends only on the state, so
+    /// the step stays deterministic.
+    fn prefetch_events(&self, evs: &[u32], k: &Consts, rng: &mut Stream) -> Candidates {
         const MAX: usize = 64;
         let mut ends = [(0u32, false); MAX];
         let mut n = 0;
-        for c in 0..self.np {
-            if self.has_events(c, k) {
-                self.prefetch_chain(c);
-                let (sh, st) = (self.sh[c], self.st[c]);
-                if n < MAX && self.nl[c] > 0 && (sh < 0.0 || st < 0.0) {
-                    ends[n] = (c as u32, sh < 0.0);
-                    n += 1;
-                }
+        let mut hooks = 0;
+        for &c in evs {
+            let c = c as usize;
+            self.prefetch_chain(c);
+            let (sh, st) = (self.sh[c], self.st[c]);
+            if n < MAX && self.nl[c] > 0 && (sh < 0.0 || st < 0.0) {
+                ends[n] = (c as u32, sh < 0.0);
+                n += 1;
             }
+            hooks += (sh > k.a_create) as usize + (st > k.a_create) as usize;
         }
-        for &(c, head) in &ends[..n] {
+        let cand = Candidates::ahead(rng, 2 * hooks + 2);
+        for &w in cand.words() {
+            self.prefetch_chain((w % self.np as u64) as usize);
+        }
+        // The pair entries of the end links to remove (their tag lines were asked for
+        // above), and of the hookings whose survival is decided this step.
+        let mut tags = [0u16; MAX];
+        for (t, &(c, head)) in tags.iter_mut().zip(&ends[..n]) {
             let c = c as usize;
             let j = if head { 0 } else { self.nl[c] as usize - 1 };
-            let [a, b] = self.pair[self.link_tag(c, j) as usize];
-            let d = if a as usize == c { b } else { a };
+            *t = self.link_tag(c, j);
+            prefetch(&self.pair, *t as usize);
+        }
+        let due = self.counters.time - k.survival + 1e-6;
+        for p in self
+            .pending
+            .iter()
+            .take_while(|p| (p.born as Real) <= due)
+            .take(MAX)
+        {
+            prefetch(&self.pair, p.tag as usize);
+        }
+        // Then the partner chains of those links.
+        for (&t, &(c, _)) in tags.iter().zip(&ends[..n]) {
+            let [a, b, _] = self.pair[t as usize];
+            let d = if a as u32 == c { b } else { a };
             self.prefetch_chain(d as usize);
         }
+        cand
     }
 
-    /// Whether an end of chain c is out of bounds (negative, or longer than a_create):
-    /// the chain has events to resolve.
-    #[inline(always)]
-    fn has_events(&self, c: usize, k: &Consts) -> bool {
-        let (sh, st) = (self.sh[c], self.st[c]);
-        sh < 0.0 || st < 0.0 || sh > k.a_create || st > k.a_create
-    }
-
-    /// Prefetches the inline tags and strands of chain c.
+    /// Prefetches the inline tags and strands of chain c, and its overflow index.
     #[inline(always)]
     fn prefetch_chain(&self, c: usize) {
+        if c >= self.np {
+            return;
+        }
         let t0 = c * self.inl;
+        prefetch(&self.ext, c);
         prefetch(&self.tag, t0);
         prefetch(&self.tag, t0 + self.inl - 1);
         prefetch_strands(&self.r, self.inl, c);
     }
 
     /// Resolves the end events of chain c.
-    fn events(&mut self, c: usize, k: &Consts, rng: &mut Stream) {
+    fn events(&mut self, c: usize, k: &Consts, rng: &mut Stream, cand: &mut Candidates) {
         loop {
             let n = self.nl[c];
             if self.sh[c] < 0.0 {
@@ -1014,10 +1172,10 @@ impl Ensemble {
                 }
                 continue;
             }
-            if self.sh[c] > k.a_create && self.hook(c, true, k, rng) {
+            if self.sh[c] > k.a_create && self.hook(c, true, k, rng, cand) {
                 continue;
             }
-            if self.st[c] > k.a_create && self.hook(c, false, k, rng) {
+            if self.st[c] > k.a_create && self.hook(c, false, k, rng, cand) {
                 continue;
             }
             break;
@@ -1027,6 +1185,12 @@ impl Ensemble {
     /// Advances the ensemble over Δt under the deformation E = exp(κΔt) (`moved` false
     /// when κ = 0) and returns σ(p) per chain relative to equilibrium.
     pub fn step(&mut self, e: &Mat3, moved: bool, dt: Real, k: &Consts, rng: &mut Stream) -> Mat3 {
+        // The first lines of the end arrays arrive while the strand pass runs.
+        for c in (0..ENDS_AHEAD).step_by(8) {
+            prefetch(&self.sh, c);
+            prefetch(&self.st, c);
+            prefetch(&self.lsum, c);
+        }
         // 1. Affine deformation of the reference frame.
         if moved {
             let f = e * m3(&self.f);
@@ -1036,7 +1200,14 @@ impl Ensemble {
             }
         }
         // 2. Strand pass.
-        if moved || self.quiet >= REFRESH {
+        // Under flow a pass once the strain since the last exceeds strand_strain; at rest
+        // one to catch up with a flow that stopped, then none (events update lsum and M).
+        let due = if moved {
+            k.strand_strain == 0.0 || self.strain_since_pass() > k.strand_strain
+        } else {
+            self.fpass != self.f
+        };
+        if due || self.quiet >= REFRESH {
             self.strand_pass();
         } else {
             self.quiet += 1;
@@ -1048,38 +1219,56 @@ impl Ensemble {
         let mut lmax: Real = 0.0;
         let mut gain = 0.0;
         let mut g = Normals::new();
-        for ((sh, st), ls) in self
-            .sh
-            .iter_mut()
-            .zip(self.st.iter_mut())
-            .zip(self.lsum.iter())
-        {
-            let l = ls + *sh + *st;
-            let wl = g.sample(rng);
-            let ws = g.sample(rng);
-            let half = 0.5 * (-(l - k.l0) * relax + sl * wl);
-            gain += half;
-            *sh += half + ss * ws;
-            *st += half - ss * ws;
-            lmax = lmax.max(ls + *sh + *st);
+        let np = self.np;
+        let a = k.a_create;
+        // The chains whose ends leave [0, a_create]: the events of the step.
+        let mut evs: Vec<u32> = Vec::with_capacity(64);
+        let (sh, st, ls) = (&mut self.sh[..np], &mut self.st[..np], &self.lsum[..np]);
+        // In chunks: the normals first (the sampler's branches and tables), then a tight
+        // loop whose running max and sum stay in registers.
+        const CHUNK: usize = 64;
+        let mut w = [0.0; 2 * CHUNK];
+        for c0 in (0..np).step_by(CHUNK) {
+            let n = CHUNK.min(np - c0);
+            for x in &mut w[..2 * n] {
+                *x = g.sample(rng);
+            }
+            // Three short streams per particle (8 kB each at 1000 chains): the hardware
+            // prefetcher restarts at every 4 kB page, so ask ENDS_AHEAD chains ahead.
+            for c in (c0..c0 + n).step_by(8) {
+                prefetch(&*sh, c + ENDS_AHEAD);
+                prefetch(&*st, c + ENDS_AHEAD);
+                prefetch(ls, c + ENDS_AHEAD);
+            }
+            let r = c0..c0 + n;
+            let (m, dg) = ends_chunk(
+                [&mut sh[r.clone()], &mut st[r.clone()]],
+                &ls[r],
+                &w[..2 * n],
+                [k.l0, relax, sl, ss, a],
+                c0 as u32,
+                &mut evs,
+            );
+            lmax = lmax.max(m);
+            gain += dg;
         }
         self.lmax = lmax;
         self.counters.contour_gain += 2.0 * gain;
         self.counters.time += dt;
-        // 4. Events. Creation only lengthens a chain by a strand that its own end gives up
-        // and CR merges only shorten, so lmax stays an upper bound of every L.
-        self.prefetch_events(k);
-        for c in 0..self.np {
-            if self.has_events(c, k) {
-                self.events(c, k, rng);
-            }
+        // 4. Events of the chains found above, in index order (a CR step that pushes
+        // another chain's end past a_create leaves it to the next step). Creation only
+        // lengthens a chain by a strand that its own end gives up and CR merges only
+        // shorten, so lmax stays an upper bound of every L.
+        let mut cand = self.prefetch_events(&evs, k, rng);
+        for &c in &evs {
+            self.events(c as usize, k, rng, &mut cand);
         }
         // Survival filter of the hooking rate.
         while let Some(p) = self.pending.front() {
             if self.counters.time - (p.born as Real) < k.survival - 1e-6 {
                 break;
             }
-            if self.gen_[p.tag as usize] == p.gen_ {
+            if self.pair[p.tag as usize][2] == p.gen_ {
                 self.counters.hooks_survived += 1;
             }
             self.pending.pop_front();
@@ -1229,7 +1418,7 @@ impl Ensemble {
                 if t >= self.pair.len() {
                     return Err(format!("chain {c} link {j}: tag {t} out of range"));
                 }
-                let [a, b] = self.pair[t];
+                let [a, b, _] = self.pair[t];
                 if a == b {
                     return Err(format!("pair {t} joins chain {a} with itself"));
                 }
@@ -1250,7 +1439,7 @@ impl Ensemble {
                 }
             }
             let ns = n.saturating_sub(1);
-            let l: Real = (0..ns).map(|s| self.strand_len(c, s)).sum();
+            let l: Real = (0..ns).map(|s| self.pass_len(c, s)).sum();
             // The strand pass sums in f32: allow its rounding.
             if (l - self.lsum[c]).abs() > 1e-5 * (1.0 + l) {
                 return Err(format!(

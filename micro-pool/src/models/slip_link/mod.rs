@@ -13,7 +13,8 @@
 //!   the end is longer.
 //! - **Partner of a new link**: another chain (never the same one) with probability ∝ its
 //!   whole contour length L (strands and ends), drawn by rejection against the largest L
-//!   of the step (exact fallback after 64 rejections); only chains with at least one
+//!   of the step (candidates uniform over all chains, the chain itself rejected; exact
+//!   fallback after 64 rejections); only chains with at least one
 //!   strand qualify (the rule "then a strand ∝ its length" needs one). Then a strand of it
 //!   ∝ strand length, split at a uniform fraction x into x r and (1 − x) r: the partner's
 //!   L and stress are unchanged. If no chain qualifies the creation waits a step.
@@ -27,9 +28,10 @@
 //!   re-hooks as usual; a link created on such a chain has no neighbour to open a strand
 //!   to, so the `a-create` its end gives up goes to the other end (L conserved).
 //! - **Order within a step**: the continuous update (eqs 5–7) of all chains first, then the
-//!   events chain by chain in index order, each chain's events looped until its ends lie
-//!   in [0, a-create]. A chain whose ends a CR step pushed past a-create after its own turn
-//!   is resolved on the next step. The OU drift −(L − L0)Δt/τR uses L after the affine
+//!   events of the chains whose ends it left outside [0, a-create], chain by chain in index
+//!   order, each chain's events looped until its ends lie in [0, a-create]. A chain whose
+//!   ends a CR step pushed past a-create (CR only lengthens ends) is resolved on the next
+//!   step. The OU drift −(L − L0)Δt/τR uses L after the affine
 //!   step (a difference of O(Δt²) from the pre-step L).
 //! - **Stress** (eq 8): σ(p) = ⟨Σ_k r_k r_kᵀ/(a|r_k|)⟩ averaged **per chain** (σe);
 //!   divide by Z0 for the per-entanglement normalisation. What is passed on is relative
@@ -52,8 +54,10 @@
 //!   split or merged strand is rounded to f32 once; the flow never rounds small affine
 //!   increments away.
 //! - **Randomness**: one stream per particle per step, `rng::stream(seed, DOMAIN_STEP,
-//!   particle, step)`, drawn in a fixed order (two normals per chain in index order, then
-//!   the events); the initial state from `DOMAIN_INIT`. Results do not depend on threads
+//!   particle, step)`, drawn in a fixed order (two normals per chain in index order, 32
+//!   bits each; then 2 h + 2 words for the partner candidates of the step's h hookings,
+//!   drawn ahead so their chains can be prefetched; then the events, whose partner draws
+//!   take those words first); the initial state from `DOMAIN_INIT`. Results do not depend on threads
 //!   or on how particles are split.
 //! - **Initial state** (SPEC §3.1): round(Z0) strands of length a per chain, random
 //!   directions, ends uniform in (0, a), random pairing across chains; it must be
@@ -150,6 +154,11 @@ pub struct SlipLinkParams {
     /// statistical error of one particle's Np chains (issue 7). Default false.
     #[serde(default)]
     pub common_streams: bool,
+    /// Under flow, redo the strand pass (lsum and the stress moment from every strand)
+    /// only once the strain since the last pass exceeds this; in between the cached
+    /// values stand (default 1e-3; 0: a pass every step). See [`doi_takimoto`], step 2.
+    #[serde(default = "default_strand_strain")]
+    pub strand_strain: Real,
 }
 
 fn default_a_create() -> Real {
@@ -158,6 +167,10 @@ fn default_a_create() -> Real {
 
 fn default_survival() -> Real {
     1.0
+}
+
+fn default_strand_strain() -> Real {
+    1e-3
 }
 
 /// One measured parameter set in the cache file.
@@ -205,6 +218,7 @@ impl SlipLinkParams {
             tau_d: None,
             equilibration: None,
             common_streams: false,
+            strand_strain: default_strand_strain(),
         }
     }
 
@@ -241,6 +255,13 @@ impl SlipLinkParams {
             });
         }
         super::positive("hook-survival", self.hook_survival)?;
+        if !(self.strand_strain.is_finite() && (0.0..=0.05).contains(&self.strand_strain)) {
+            return Err(MicroError::Param {
+                key: "strand-strain",
+                value: format!("{}", self.strand_strain),
+                allowed: "must lie in [0, 0.05]",
+            });
+        }
         if let Some(e) = &self.equilibration {
             e.validate()?;
         }
@@ -310,6 +331,7 @@ impl SlipLinkParams {
             defect_to_ends: self.cr_defect_to_ends,
             survival: self.hook_survival,
             sigma_eq: self.sigma_eq(),
+            strand_strain: self.strand_strain,
         }
     }
 }
@@ -343,10 +365,10 @@ pub struct SlipLink {
     marks: Mutex<Vec<Mark>>,
 }
 
-/// Native state: `MSSSL002`, chains per particle (u64), particles (u64), then per
+/// Native state: `MSSSL003`, chains per particle (u64), particles (u64), then per
 /// particle a frame: its length (u64), the bincode of its ensemble, its report mark
 /// (hooks u64, time f64).
-const MAGIC: &[u8; 8] = b"MSSSL002";
+const MAGIC: &[u8; 8] = b"MSSSL003";
 const HEAD: usize = 24;
 
 fn import_err(msg: impl Into<String>) -> MicroError {

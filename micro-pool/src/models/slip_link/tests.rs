@@ -222,6 +222,70 @@ fn native_state_round_trip_continues_identically() {
     assert!(wrong.import_state(&saved).is_err());
 }
 
+fn lazy_model(np: usize, count: usize, seed: u64, strain: Real) -> SlipLink {
+    let mut p = SlipLinkParams::new(7.0, np);
+    p.strand_strain = strain;
+    SlipLink::new(p, 0, count, seed)
+}
+
+#[test]
+fn lazy_strand_pass_stays_within_its_strain_of_the_exact_stress() {
+    // Passes only once the strain since the last exceeds 1e-3 (shear and elongation at
+    // rate 0.02, Δt = 0.02: 4e-4 per step, a pass every third step). In between, the
+    // stress uses the weights 1/|F_pass r| and the ends see Σ|F_pass r|: each off from
+    // the exact value at F by at most ~1e-3 relative, so the stress by ≲ 1e-3 of Σ|r| per
+    // chain (≈ 5.5) and the cached contour by ≲ 1e-3 of itself. Checked at every step
+    // against a fresh sum at the current F.
+    let tol = 1e-3;
+    let mut lazy = lazy_model(200, 2, 71, tol);
+    run_steps(&mut lazy, 0, 300, 0.05, &[Mat3::zeros(); 2]);
+    let mut el = Mat3::zeros();
+    el[(0, 0)] = 0.02;
+    el[(1, 1)] = -0.01;
+    el[(2, 2)] = -0.01;
+    let k = vec![shear(0.02), el];
+    let (mut worst, mut worst_l, mut stale) = (0.0f64, 0.0f64, 0);
+    for step in 300..1500 {
+        let s = run_steps(&mut lazy, step, step + 1, 0.02, &k);
+        for (e, si) in lazy.ensembles().iter().zip(&s) {
+            let fresh = e.fresh_stress() - Mat3::identity() * lazy.consts.sigma_eq;
+            let d = (si - fresh).amax();
+            worst = worst.max(d);
+            stale += (d > 1e-6) as usize;
+            for c in 0..e.chains() {
+                let l: Real = (0..e.links(c).saturating_sub(1))
+                    .map(|j| {
+                        let u = e.strand(c, j);
+                        (u[0] * u[0] + u[1] * u[1] + u[2] * u[2]).sqrt()
+                    })
+                    .sum();
+                worst_l = worst_l.max((e.cached_strand_length(c) - l).abs() / (1.0 + l));
+            }
+        }
+    }
+    println!("lazy: stress off by ≤ {worst:.2e}, contour by ≤ {worst_l:.2e}, {stale} stale");
+    assert!(worst < 1.5 * tol * 5.5, "lazy stress off by {worst}");
+    assert!(
+        worst_l < 1.5 * tol,
+        "lazy contour off by {worst_l} relative"
+    );
+    // The lazy run did skip passes (else the test shows nothing).
+    assert!(
+        stale > 1000,
+        "only {stale} of 2400 particle-steps were stale"
+    );
+    // Its cached lengths are exact for F_pass, so every invariant holds.
+    check_all(&lazy);
+    // And its state carries F_pass: a restart continues bit for bit.
+    let saved = lazy.export_state();
+    let mut again = lazy_model(200, 2, 71, tol);
+    again.import_state(&saved).unwrap();
+    assert_eq!(
+        run_steps(&mut lazy, 1500, 1600, 0.02, &k),
+        run_steps(&mut again, 1500, 1600, 0.02, &k)
+    );
+}
+
 #[test]
 fn neutral_import_deforms_to_the_given_conformation() {
     let mut m = model(400, 0, 1, 43);
@@ -298,6 +362,13 @@ fn params_are_checked() {
     )
     .unwrap();
     assert!(eq.validate().is_err(), "per-template 0 is refused");
+    let lazy: ModelParams =
+        toml::from_str("name = \"slip-link\"\nz0 = 7\nchains = 100\nstrand-strain = 0.2").unwrap();
+    let e = lazy.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("strand-strain") && e.contains("[0, 0.05]"),
+        "{e}"
+    );
 }
 
 /// Equilibrium isotropy S = I/3 within the statistical error, and ⟨Z⟩, sd(Z) against the
@@ -355,12 +426,17 @@ fn assert_equilibrium(
         r.z_sd,
         r.z_sd_err
     );
-    // Isotropy: each diagonal of S within 5 standard errors of 1/3. The diagonal's error,
-    // from the between-ensemble scatter of σ_eq, is ≈ σ_eq_err/σ_eq per unit of S.
-    let err = (r.sigma_eq_err / r.sigma_eq).max(1e-4) * 3.0_f64.sqrt();
+    // Isotropy: each diagonal of S within 4 standard errors of 1/3 (the error from the
+    // off-diagonals' scatter about 0, 3 per ensemble: see `s_diag_err`).
+    let err = r.s_diag_err;
+    println!("S diag error {err:.2e}");
+    assert!(
+        err > 0.0 && err < 0.01,
+        "S diag error {err}: too few samples"
+    );
     for s in r.s_diag {
         assert!(
-            (s - 1.0 / 3.0).abs() < 5.0 * err + 2e-3,
+            (s - 1.0 / 3.0).abs() < 4.0 * err,
             "S diag {:?} (err {err})",
             r.s_diag
         );
@@ -369,10 +445,10 @@ fn assert_equilibrium(
 
 #[test]
 fn equilibrium_statistics_fast() {
-    // 2 × 200 chains, 600 τe equilibration and 600 τe sampling at Δt = 0.05: ⟨Z⟩ is
-    // known to ≈ ±0.05 (between-ensemble scatter plus residual drift); the targets are the
-    // project's ±0.3 around 8.0 and 2.4.
-    let r = equilibrium(4.0 / 3.0, 2, 200, 600.0, 600.0, 0.05);
+    // 8 × 200 chains, 600 τe equilibration and 1200 τe sampling at Δt = 0.05: ⟨Z⟩ is
+    // known to ≈ ±0.03 (between-ensemble scatter plus residual drift), each diagonal of S
+    // to ≈ ±0.002; the targets are the project's ±0.3 around 8.0 and 2.4.
+    let r = equilibrium(4.0 / 3.0, 8, 200, 600.0, 1200.0, 0.05);
     assert_equilibrium(&r, 8.0, 0.3, 2.4, 0.3);
 }
 
@@ -407,9 +483,9 @@ fn equilibrium_statistics_literal_rules() {
 
 #[test]
 fn literal_rules_fast() {
-    // a-create = 1, 2 × 200 chains, 600 + 600 τe at Δt = 0.05 (standard error of ⟨Z⟩
-    // ≈ 0.05): the literal rules give 10.4 ± 3.1 (SPEC §3.1); tolerance 0.3 (6 errors).
-    let r = equilibrium(1.0, 2, 200, 600.0, 600.0, 0.05);
+    // a-create = 1, 8 × 200 chains, 600 + 1200 τe at Δt = 0.05 (standard error of ⟨Z⟩
+    // ≈ 0.03): the literal rules give 10.4 ± 3.1 (SPEC §3.1); tolerance 0.3.
+    let r = equilibrium(1.0, 8, 200, 600.0, 1200.0, 0.05);
     assert_equilibrium(&r, 10.4, 0.3, 3.1, 0.3);
 }
 
@@ -539,8 +615,44 @@ fn rheology_does_not_depend_on_strand_storage_precision() {
     // coarse storage, f32 rounding cannot move them either. 6 × 150 chains, 300 τe
     // equilibration, then 400 τe of shear at Δt = 0.05, averaged over the last 200 τe;
     // errors between ensembles; tolerance 4 combined standard errors.
-    let measure = |coarse: bool| -> (Vec<Real>, Vec<Real>, Vec<Real>) {
-        let mut m = model(150, 0, 6, 61);
+    let a = sheared_statistics(false, 0.0);
+    let b = sheared_statistics(true, 0.0);
+    compare_statistics(&[
+        ("⟨Z⟩", &a.z_rest, &b.z_rest),
+        ("σ_eq", &a.sigma_eq, &b.sigma_eq),
+        ("σxy at 1e-2", &a.sxy, &b.sxy),
+    ]);
+}
+
+#[test]
+fn rheology_does_not_depend_on_the_lazy_strand_pass() {
+    // A strand pass every step against passes only once the strain since the last
+    // exceeds 1e-3 (at γ̇τe = 1e-2, Δt = 0.05: every other step), same statistics as the
+    // storage-precision test above; tolerance 4 combined standard errors. (The slower,
+    // finer comparison over rates 1e-3 to 1e-1 is in the README, "The slip-link model".)
+    let a = sheared_statistics(false, 0.0);
+    let b = sheared_statistics(false, 1e-3);
+    compare_statistics(&[
+        ("σxy at 1e-2", &a.sxy, &b.sxy),
+        ("N1 at 1e-2", &a.n1, &b.n1),
+        ("⟨Z⟩ at 1e-2", &a.z_shear, &b.z_shear),
+    ]);
+}
+
+/// Per-ensemble results of [`sheared_statistics`].
+struct Sheared {
+    z_rest: Vec<Real>,
+    sigma_eq: Vec<Real>,
+    sxy: Vec<Real>,
+    n1: Vec<Real>,
+    z_shear: Vec<Real>,
+}
+
+/// 6 × 150 chains: 300 τe at rest (⟨Z⟩ and σ_eq per ensemble), then 400 τe of shear at
+/// γ̇τe = 1e-2, Δt = 0.05, σxy and N1 averaged over the last 200 τe, ⟨Z⟩ at the end.
+fn sheared_statistics(coarse: bool, strand_strain: Real) -> Sheared {
+    {
+        let mut m = lazy_model(150, 6, 61, strand_strain);
         for e in m.ensembles_mut() {
             e.set_coarse_storage(coarse);
         }
@@ -551,13 +663,18 @@ fn rheology_does_not_depend_on_strand_storage_precision() {
             .iter()
             .map(|e| e.raw_stress().trace() / 3.0)
             .collect();
-        let z: Vec<Real> = m
-            .ensembles()
-            .iter()
-            .map(|e| (0..e.chains()).map(|c| e.links(c) as Real).sum::<Real>() / e.chains() as Real)
-            .collect();
+        let mean_z = |m: &SlipLink| -> Vec<Real> {
+            m.ensembles()
+                .iter()
+                .map(|e| {
+                    (0..e.chains()).map(|c| e.links(c) as Real).sum::<Real>() / e.chains() as Real
+                })
+                .collect()
+        };
+        let z = mean_z(&m);
         let k = vec![shear(0.01); 6];
         let mut sxy = vec![0.0; 6];
+        let mut n1 = vec![0.0; 6];
         let mut s = vec![Mat3::zeros(); 6];
         for step in 6000..14000 {
             let ctx = StepCtx {
@@ -568,8 +685,9 @@ fn rheology_does_not_depend_on_strand_storage_precision() {
             };
             m.advance(&ctx, &k, &mut s).unwrap();
             if step >= 10000 {
-                for (a, x) in sxy.iter_mut().zip(&s) {
+                for ((a, b), x) in sxy.iter_mut().zip(n1.iter_mut()).zip(&s) {
                     *a += x[(0, 1)] / 4000.0;
+                    *b += (x[(0, 0)] - x[(1, 1)]) / 4000.0;
                 }
             }
         }
@@ -578,19 +696,24 @@ fn rheology_does_not_depend_on_strand_storage_precision() {
             // the f32 tolerance of the check.)
             check_all(&m);
         }
-        (z, sig, sxy)
-    };
-    let (z1, s1, x1) = measure(false);
-    let (z2, s2, x2) = measure(true);
+        Sheared {
+            z_rest: z,
+            sigma_eq: sig,
+            sxy,
+            n1,
+            z_shear: mean_z(&m),
+        }
+    }
+}
+
+/// Asserts each pair of per-ensemble samples has the same mean within 4 combined
+/// standard errors.
+fn compare_statistics(pairs: &[(&str, &Vec<Real>, &Vec<Real>)]) {
     use crate::rheo::stats::{mean, sem};
-    for (name, a, b) in [
-        ("⟨Z⟩", &z1, &z2),
-        ("σ_eq", &s1, &s2),
-        ("σxy at 1e-2", &x1, &x2),
-    ] {
+    for &(name, a, b) in pairs {
         let err = (sem(a).powi(2) + sem(b).powi(2)).sqrt();
         println!(
-            "{name}: f32 {:.4} ± {:.4}, 10-bit {:.4} ± {:.4}",
+            "{name}: {:.4} ± {:.4} against {:.4} ± {:.4}",
             mean(a),
             sem(a),
             mean(b),
