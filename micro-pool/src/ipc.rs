@@ -313,6 +313,17 @@ pub enum Liveness {
     Gone,
 }
 
+impl Liveness {
+    /// "alive", "dead" or "gone", for messages.
+    pub fn word(self) -> &'static str {
+        match self {
+            Liveness::Alive => "alive",
+            Liveness::Dead => "dead",
+            Liveness::Gone => "gone",
+        }
+    }
+}
+
 /// The state of node `id` under `config`; a dead node's resources are reclaimed.
 pub fn liveness(config: &Config, id: u128) -> Liveness {
     let mut found = Liveness::Gone;

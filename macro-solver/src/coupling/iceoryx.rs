@@ -1059,15 +1059,6 @@ impl Coupling for IceoryxPool {
         self.params.relaxation_times()
     }
 
-    fn step(
-        &mut self,
-        ctx: &StepCtx,
-        kappa: &[Mat3],
-        sigma: &mut [Mat3],
-    ) -> Result<(), CouplingError> {
-        self.step_overlapped(ctx, kappa, sigma, &mut || {})
-    }
-
     fn step_overlapped(
         &mut self,
         ctx: &StepCtx,

@@ -53,12 +53,14 @@ impl Coupling for InProcess {
     fn relaxation_times(&self) -> RelaxationTimes {
         self.model.relaxation_times()
     }
-    fn step(
+    fn step_overlapped(
         &mut self,
         ctx: &StepCtx,
         kappa: &[Mat3],
         sigma: &mut [Mat3],
+        overlap: &mut dyn FnMut(),
     ) -> Result<(), CouplingError> {
+        overlap();
         check_kappa(self.model.kind(), ctx.step, kappa)?;
         Ok(self.model.advance(ctx, kappa, sigma)?)
     }

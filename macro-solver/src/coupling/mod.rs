@@ -72,29 +72,28 @@ pub trait Coupling {
     fn relaxation_times(&self) -> RelaxationTimes;
 
     /// Advance every fluid particle's micro state over [t_n, t_n + Δt] under κ_n and
-    /// write σ(p)_{n+1} (σe, relative to equilibrium). Slices hold all fluid particles in
-    /// index order.
-    fn step(
-        &mut self,
-        ctx: &StepCtx,
-        kappa: &[Mat3],
-        sigma: &mut [Mat3],
-    ) -> Result<(), CouplingError>;
-
-    /// [`Self::step`], running `overlap` while the micro side computes: the macro work
-    /// of the step that needs no σ(p) (the viscous Laplacian). A transport that waits for
-    /// other processes sends κ, runs `overlap`, then waits, so the workers' wake-up and
-    /// compute hide behind it. Same numbers as `overlap(); step(..)`; the default does
-    /// just that.
+    /// write σ(p)_{n+1} (σe, relative to equilibrium), running `overlap` while the micro
+    /// side computes: the macro work of the step that needs no σ(p) (the viscous
+    /// Laplacian). A transport that waits for other processes sends κ, runs `overlap`,
+    /// then waits, so the workers' wake-up and compute hide behind it; an in-process one
+    /// runs it first. Either way the numbers are those of `overlap(); step(..)`. Slices
+    /// hold all fluid particles in index order.
     fn step_overlapped(
         &mut self,
         ctx: &StepCtx,
         kappa: &[Mat3],
         sigma: &mut [Mat3],
         overlap: &mut dyn FnMut(),
+    ) -> Result<(), CouplingError>;
+
+    /// [`Self::step_overlapped`] with nothing to overlap.
+    fn step(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
     ) -> Result<(), CouplingError> {
-        overlap();
-        self.step(ctx, kappa, sigma)
+        self.step_overlapped(ctx, kappa, sigma, &mut || {})
     }
 
     /// Molecular diagnostics of every fluid particle (on output steps).

@@ -53,14 +53,6 @@ impl Coupling for MultiRate {
     fn relaxation_times(&self) -> RelaxationTimes {
         self.inner.relaxation_times()
     }
-    fn step(
-        &mut self,
-        ctx: &StepCtx,
-        kappa: &[Mat3],
-        sigma: &mut [Mat3],
-    ) -> Result<(), CouplingError> {
-        self.step_overlapped(ctx, kappa, sigma, &mut || {})
-    }
     fn step_overlapped(
         &mut self,
         ctx: &StepCtx,

@@ -397,11 +397,7 @@ impl Worker {
         self.say(&format!(
             "the macro process of run {} is {} (last step done: {}); exiting",
             self.run,
-            if state == Liveness::Dead {
-                "dead"
-            } else {
-                "gone"
-            },
+            state.word(),
             self.last_step.map_or("none".to_string(), |s| s.to_string())
         ));
         ipc::cleanup_dead_nodes(&self.node);
@@ -751,11 +747,7 @@ impl MacroWatch {
                     eprintln!(
                         "micro-worker {} (run {run}): the macro process is {} while this worker builds its model; exiting",
                         std::process::id(),
-                        if state == Liveness::Dead {
-                            "dead"
-                        } else {
-                            "gone"
-                        },
+                        state.word(),
                     );
                     std::process::exit(exit_code(&Ok(WorkerExit::MacroGone { last_step: None })));
                 }
