@@ -117,7 +117,7 @@ enum Command {
     Pareto {
         /// Scene config (TOML) with a chain model.
         config: PathBuf,
-        /// Variants (`-`-joined tokens: ref, k<N>, np<N>, crn, seed<N>, rp); default: ref seed2 k2 k5 k10 k20 k10-crn k10-np50 k10-np50-crn rp.
+        /// Variants (`-`-joined tokens: ref, k<N>, np<N>, crn, seed<N>, rp); default: ref seed2 k2 k5 k10 k20 k10-crn k10-np50 k10-np50-crn rp, or none when --run is given (then the first --run is the reference unless --reference names one).
         #[arg(long = "variant", value_name = "V")]
         variants: Vec<String>,
         /// A finished run to compare with (default: the first variant).
@@ -335,7 +335,7 @@ fn main_inner() -> anyhow::Result<()> {
         } => {
             let text = std::fs::read_to_string(&config)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", config.display()))?;
-            let variants = if variants.is_empty() {
+            let variants = if variants.is_empty() && runs.is_empty() {
                 macro_solver::pareto::default_variants()
             } else {
                 variants
@@ -352,6 +352,8 @@ fn main_inner() -> anyhow::Result<()> {
             )?;
             let refdir = reference.unwrap_or_else(|| rows[0].dir.clone());
             let csv = macro_solver::pareto::csv(&rows, &refdir);
+            std::fs::create_dir_all(&out)
+                .map_err(|e| anyhow::anyhow!("--out {}: {e}", out.display()))?;
             std::fs::write(out.join("pareto.csv"), &csv)?;
             macro_solver::pareto::png(
                 &rows,

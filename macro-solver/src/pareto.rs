@@ -397,9 +397,15 @@ pub fn sweep(
         })?;
         let s: serde_json::Value =
             serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        let label = s["scene"]
+        let mut label = s["scene"]
             .as_str()
             .map_or_else(|| dir.display().to_string(), |n| n.to_string());
+        if done.iter().any(|d| d.0.label == label) {
+            // Two runs of one scene: tell them apart by their directories' names.
+            label = dir
+                .file_name()
+                .map_or_else(|| dir.display().to_string(), |n| n.to_string_lossy().into());
+        }
         let wall = s["wall_seconds"].as_f64().unwrap_or(f64::NAN);
         let cps = s["chain_steps_per_second"].as_f64().unwrap_or(f64::NAN);
         let v = Variant::parse("ref").map_err(anyhow::Error::msg)?;
