@@ -100,6 +100,16 @@
 //! sharing), but the wall-clock speed-up was only 1.0–1.2× while the other core was busy
 //! with other work (load 5–6 on 2 cores). Storing the ends and cached lengths in f32 was
 //! tried: 13 bytes per chain less, no measurable time gained, so they stay f64.
+//!
+//! Stop 12 (README, "The slip-link model", has the A/B of each change): 14.0 ns at rest
+//! and 14.4 ns under shear (31 ns with `strand-strain = 0`), from 21.7 and 38.4, at 280
+//! bytes per chain. The normals come from a xoshiro256++ generator seeded per particle
+//! and step (`rng::Normals`), 32 bits per draw; the ends loop lists the chains with
+//! events; the events' lines, the partner chains of the end links and a first set of
+//! partner candidates drawn ahead are prefetched together; and under flow the strand pass
+//! is made only once the strain since the last exceeds `strand-strain` (see
+//! [`doi_takimoto`], step 2). In cache the step is 11.1 ns at rest: the working set adds
+//! ≈ 3 ns, spent behind the prefetches of the event lines.
 
 pub mod doi_takimoto;
 pub mod equilibration;
