@@ -39,8 +39,8 @@
 //!    0: every step). In between, the stress F M Fᵀ carries the affine deformation
 //!    exactly and only the weights 1/|F_pass r| and the contour lengths the ends see lag,
 //!    by at most that strain relative: at γ̇τe = 1e-2 and Δt = 0.005 a pass every 20
-//!    steps, which halves the cost of a step under shear (the pass reads every strand:
-//!    at the paper's working set it is bound by memory latency). Tests: the stress stays
+//!    steps, which halves the cost of a step under shear (the pass reads every strand
+//!    and takes a sqrt and a division per strand). Tests: the stress stays
 //!    within 1.5 strand_strain Σ|r| of an exact sum at every step, and steady shear is
 //!    unchanged within its statistics (README, "The slip-link model").
 //! 3. Ends (eqs 5–7): L = lsum + sh + st (after the affine step), two normals per chain:
