@@ -137,8 +137,8 @@ pub fn run(cfg: &EquilibriumConfig, mut progress: impl FnMut(Real)) -> Equilibri
             ]) {
                 *s += v;
             }
-            per_ens_sig[ie] += raw.trace() / 3.0;
             let tr = raw.trace();
+            per_ens_sig[ie] += tr / 3.0;
             for (o, v) in per_ens_off[ie]
                 .iter_mut()
                 .zip([raw[(0, 1)], raw[(0, 2)], raw[(1, 2)]])

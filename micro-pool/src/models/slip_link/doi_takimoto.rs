@@ -1142,9 +1142,6 @@ impl Ensemble {
     /// Prefetches the inline tags and strands of chain c, and its overflow index.
     #[inline(always)]
     fn prefetch_chain(&self, c: usize) {
-        if c >= self.np {
-            return;
-        }
         let t0 = c * self.inl;
         prefetch(&self.ext, c);
         prefetch(&self.tag, t0);
