@@ -21,7 +21,7 @@ use std::io::Write;
 use std::path::Path;
 
 /// Per-particle fields interpolated along lines and averaged in probes and maps.
-pub const FIELDS: [&str; 17] = [
+pub const FIELDS: [&str; 18] = [
     "vx",
     "vy",
     "p",
@@ -39,6 +39,7 @@ pub const FIELDS: [&str; 17] = [
     "s_xy",
     "s_xz",
     "s_yz",
+    "coarse",
 ];
 const NF: usize = FIELDS.len();
 
@@ -121,6 +122,7 @@ pub fn derive(solver: &Solver, diag: &[Diagnostics], tau_d: Real, force_x: Real)
             s[3],
             s[4],
             s[5],
+            dg.coarse,
         ];
         n_s[i] = dg.n_s;
     }

@@ -29,8 +29,8 @@ pub use crate::coupling::iceoryx::MAX_WORKERS;
 /// A command as the run applies it.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Command {
-    /// Swap to this model.
-    Swap(ModelParams),
+    /// Swap to this model (boxed: model parameters are large beside a worker count).
+    Swap(Box<ModelParams>),
     /// Resize the pool to this many workers (0: in-process).
     Workers(usize),
 }
@@ -173,7 +173,7 @@ pub fn parse(msg: &CommandMsg, session: RunId, run_dir: &Path) -> Result<Command
                     params.kind()
                 ));
             }
-            Ok(Command::Swap(params))
+            Ok(Command::Swap(Box::new(params)))
         }
         None => Err(format!("unknown command kind {}", msg.kind)),
     }

@@ -178,6 +178,17 @@ pub fn plot(dir: &Path, newtonian: Option<&Path>) -> anyhow::Result<Vec<PathBuf>
             f.col("lambda_max").to_vec(),
             &[],
         ));
+        // Under the per-particle policy: where the Rolie-Poly stand-in carried the
+        // particles instead of chains (time share).
+        if f.has("coarse") && f.col("coarse").iter().any(|c| *c > 0.0) {
+            maps.push((
+                "map_coarse.png",
+                "share of time carried by the Rolie-Poly stand-in (policy)",
+                "coarse share",
+                f.col("coarse").to_vec(),
+                &[],
+            ));
+        }
     }
     for (file, title, label, values, arr) in maps {
         let path = fig.join(file);

@@ -117,7 +117,7 @@ enum Command {
     Pareto {
         /// Scene config (TOML) with a chain model.
         config: PathBuf,
-        /// Variants (`-`-joined tokens: ref, k<N>, np<N>, crn, seed<N>, rp); default: ref seed2 k2 k5 k10 k20 k10-crn k10-np50 k10-np50-crn rp, or none when --run is given (then the first --run is the reference unless --reference names one).
+        /// Variants (`-`-joined tokens: ref, k<N>, np<N>, crn, seed<N>, rp, wi<X>); default: ref seed2 k2 k5 k10 k20 k10-crn k10-np50 k10-np50-crn rp k20-wi0.5 k20-wi1, or none when --run is given (then the first --run is the reference unless --reference names one).
         #[arg(long = "variant", value_name = "V")]
         variants: Vec<String>,
         /// A finished run to compare with (default: the first variant).

@@ -7,11 +7,12 @@
 //!
 //! A variant is named by `-`-joined tokens: `k<N>` (coupling.micro-every), `np<N>`
 //! (model.chains), `crn` (model.common-streams), `seed<N>`, `rp` (the Rolie-Poly fit to
-//! the slip-link melt in place of the chains) and `ref` (the config as it is). The error
+//! the slip-link melt in place of the chains), `wi<X>` (the per-particle policy, model.policy
+//! with wi-up = X) and `ref` (the config as it is). The error
 //! score of a variant is the worst of its errors over the tolerances of issue 7:
 //! max(vx_rms / 2 %, psd_rms / 5 %, θ / 3°), each tolerance raised to the seed-to-seed
-//! spread of the reference where that is larger (a `seed<N>` variant of the sweep measures
-//! it); a score ≤ 1 meets them.
+//! spread of the reference where that is larger (a variant that differs from the first only
+//! by `seed<N>` measures it); a score ≤ 1 meets them.
 
 use crate::config::Config;
 use crate::figures::Table;
@@ -44,6 +45,8 @@ pub struct Variant {
     pub seed: Option<u64>,
     /// The Rolie-Poly stand-in instead of the chains.
     pub rolie_poly: bool,
+    /// The per-particle policy: the Rolie-Poly stand-in below this Wi, chains above.
+    pub policy: Option<f64>,
 }
 
 impl Variant {
@@ -56,6 +59,7 @@ impl Variant {
             common: false,
             seed: None,
             rolie_poly: false,
+            policy: None,
         };
         let num = |t: &str, p: &str| -> Result<u64, String> {
             t[p.len()..]
@@ -70,9 +74,21 @@ impl Variant {
                 _ if t.starts_with("np") => v.chains = Some(num(t, "np")? as usize),
                 _ if t.starts_with("k") => v.k = Some(num(t, "k")?),
                 _ if t.starts_with("seed") => v.seed = Some(num(t, "seed")?),
+                _ if t.starts_with("wi") => {
+                    let x = t[2..]
+                        .parse::<f64>()
+                        .ok()
+                        .filter(|x| *x > 0.0)
+                        .ok_or_else(|| {
+                            format!(
+                                "variant `{label}`: `{t}` needs a Weissenberg number > 0 after `wi`"
+                            )
+                        })?;
+                    v.policy = Some(x);
+                }
                 _ => {
                     return Err(format!(
-                        "variant `{label}`: unknown token `{t}` (allowed: ref, k<N>, np<N>, crn, seed<N>, rp)"
+                        "variant `{label}`: unknown token `{t}` (allowed: ref, k<N>, np<N>, crn, seed<N>, rp, wi<X>)"
                     ));
                 }
             }
@@ -113,6 +129,17 @@ impl Variant {
                 self.label
             ));
         }
+        if let Some(wi) = self.policy {
+            if m.get("name").and_then(|x| x.as_str()) != Some("slip-link") {
+                return Err(format!(
+                    "variant `{}`: wi<X> (the per-particle policy) needs a slip-link [model]",
+                    self.label
+                ));
+            }
+            let mut p = toml::Table::new();
+            p.insert("wi-up".into(), toml::Value::Float(wi));
+            m.insert("policy".into(), toml::Value::Table(p));
+        }
         if let Some(n) = self.chains {
             m.insert("chains".into(), toml::Value::Integer(n as i64));
         }
@@ -146,6 +173,8 @@ pub fn default_variants() -> Vec<String> {
         "k10-np50",
         "k10-np50-crn",
         "rp",
+        "k20-wi0.5",
+        "k20-wi1",
     ]
     .iter()
     .map(|s| s.to_string())
@@ -420,10 +449,22 @@ pub fn sweep(
     };
     let mut rows = Vec::new();
     let mut floor = None;
+    // The seed-to-seed spread: a variant that differs from the first (the reference) by
+    // its seed alone, e.g. `seed2` beside `ref`, `k20-seed2` beside `k20`.
+    let first = done.first().map(|d| Variant {
+        label: String::new(),
+        seed: None,
+        ..d.0.clone()
+    });
     for (v, dir, wall, cps) in done {
         let errors = compare(&refdir, &dir)?;
-        let seed_only =
-            v.seed.is_some() && v.k.is_none() && v.chains.is_none() && !v.common && !v.rolie_poly;
+        let seed_only = v.seed.is_some()
+            && first.as_ref()
+                == Some(&Variant {
+                    label: String::new(),
+                    seed: None,
+                    ..v.clone()
+                });
         if seed_only && reference.is_none() {
             floor = Some(errors);
         }
@@ -558,6 +599,8 @@ mod tests {
         let e = Variant::parse("k10-fast").unwrap_err();
         assert!(e.contains("unknown token `fast`"), "{e}");
         assert!(Variant::parse("kx").unwrap_err().contains("whole number"));
+        assert_eq!(Variant::parse("k20-wi0.5").unwrap().policy, Some(0.5));
+        assert!(Variant::parse("wi0").unwrap_err().contains("Weissenberg"));
     }
 
     #[test]
@@ -580,6 +623,14 @@ mod tests {
         let t = Variant::parse("rp").unwrap().apply(&base, "c").unwrap();
         let c = Config::from_str(&t, "variant").unwrap();
         assert_eq!(c.raw.model.kind(), micro_pool::ModelKind::RoliePoly);
+        let t = Variant::parse("wi0.25").unwrap().apply(&base, "c").unwrap();
+        let c = Config::from_str(&t, "variant").unwrap();
+        match &c.raw.model {
+            micro_pool::ModelParams::SlipLink(p) => {
+                assert_eq!(p.policy.as_ref().map(|p| p.wi_up), Some(0.25))
+            }
+            m => panic!("{m:?}"),
+        }
     }
 
     #[test]

@@ -354,6 +354,7 @@ fn fields(solver: &Solver, d: &crate::analysis::Derived, micro: bool) -> Vec<Fie
                     Field::Scalar("z_mean", d.f.iter().map(|f| f[10]).collect()),
                     Field::Scalar("lambda_max", orient.iter().map(|o| o.0).collect()),
                     Field::Scalar("theta", orient.iter().map(|o| o.1).collect()),
+                    Field::Scalar("coarse", d.f.iter().map(|f| f[17]).collect()),
                 ]
             })
             .into_iter()
@@ -415,6 +416,10 @@ pub struct Accumulators {
     pub momentum: Vec<(Real, Real)>,
     /// Smallest particle distance seen (spacings).
     pub min_distance: Real,
+    /// (t, share of the particles a coarse stand-in carries) at each output time, when
+    /// the model has a per-particle policy (slip-link `[model.policy]`).
+    #[serde(default)]
+    pub coarse: Vec<(Real, Real)>,
 }
 
 struct Progress {
@@ -782,6 +787,7 @@ impl Run {
         if self.solver.time >= self.acc.next_out - 0.5 * dt || self.solver.step == self.steps {
             let derived = self.derived()?;
             self.write_output(&derived)?;
+            self.note_policy();
             while self.acc.next_out <= self.solver.time + 0.5 * dt {
                 self.acc.next_out += interval;
             }
@@ -939,6 +945,27 @@ impl Run {
     fn note(&mut self, msg: String) {
         self.log.line(&msg);
         self.message = Some(msg);
+    }
+
+    /// Under a per-particle policy: the share of particles the coarse stand-in carries,
+    /// recorded and logged at an output time.
+    fn note_policy(&mut self) {
+        let policy = matches!(&self.params, ModelParams::SlipLink(p) if p.policy.is_some());
+        if !policy {
+            return;
+        }
+        let n = self.diag.len().max(1);
+        let coarse = self.diag.iter().filter(|d| d.coarse > 0.5).count();
+        self.acc
+            .coarse
+            .push((self.solver.time, coarse as Real / n as Real));
+        self.log.line(&format!(
+            "policy: t = {:.1} τe, {} of {} particles carry chains ({:.1} %)",
+            self.solver.time,
+            n - coarse,
+            n,
+            100.0 * (n - coarse) as Real / n as Real
+        ));
     }
 
     fn log_coupling_notes(&mut self) {
@@ -1258,7 +1285,7 @@ impl Run {
                 }
                 Ok(Command::Swap(p)) => {
                     let kind = p.kind();
-                    match self.swap(p, "command") {
+                    match self.swap(*p, "command") {
                         Ok(()) => Ok(format!(
                             "swapped to {kind} at step {step}, epoch {}",
                             self.epoch
@@ -1494,6 +1521,10 @@ impl Run {
             momentum_imbalance,
             mean_density: solver.rho.iter().sum::<Real>() / nf as Real,
             chain_steps_per_second: (chains as Real * nf as Real * solver.step as Real) / wall,
+            coarse_share: acc.coarse.last().map(|last| {
+                let n = acc.coarse.len() as Real;
+                (acc.coarse.iter().map(|c| c.1).sum::<Real>() / n, last.1)
+            }),
             centreline_max: acc
                 .last_line
                 .iter()
@@ -1609,6 +1640,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         wall_seconds: 0.0,
         momentum: vec![(0.0, 0.0)],
         min_distance: Real::INFINITY,
+        coarse: Vec::new(),
     };
     let mut r = Run::new(Start {
         cfg: cfg.clone(),
@@ -1739,6 +1771,7 @@ pub fn resume(run_dir: &Path, opts: &ResumeOptions) -> anyhow::Result<Summary> {
             wall_seconds: 0.0,
             momentum: Vec::new(),
             min_distance: Real::INFINITY,
+            coarse: Vec::new(),
         },
         prof,
         line,

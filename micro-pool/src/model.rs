@@ -126,6 +126,16 @@ pub enum MicroError {
     /// A state that cannot be imported.
     #[error("cannot import state: {0}")]
     Import(String),
+    /// A particle could not be upgraded from the coarse stand-in to chains.
+    #[error("slip-link policy: particle {particle} could not take chains at step {step}: {why}")]
+    Upgrade {
+        /// Global particle index.
+        particle: usize,
+        /// Step.
+        step: u64,
+        /// Why.
+        why: String,
+    },
     /// Model parameters out of range.
     #[error("model parameter `{key}` = {value}: {allowed}")]
     Param {

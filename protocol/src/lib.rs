@@ -117,6 +117,9 @@ pub struct Diagnostics {
     pub hooking_rate: f64,
     /// Entanglement density along the chain n(s/L), M bins, ∫ n ds = ⟨Z⟩ over s ∈ [0, L].
     pub n_s: [f64; NS_BINS],
+    /// 1 where a coarse stand-in (the slip-link model's per-particle policy: Rolie-Poly
+    /// below a Weissenberg threshold) carries the particle instead of chains, else 0.
+    pub coarse: f64,
 }
 
 impl Default for Diagnostics {
@@ -128,6 +131,7 @@ impl Default for Diagnostics {
             contour: 0.0,
             hooking_rate: 0.0,
             n_s: [0.0; NS_BINS],
+            coarse: 0.0,
         }
     }
 }

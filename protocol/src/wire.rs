@@ -10,8 +10,8 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of this wire protocol; a worker of another version is refused at registration.
 /// Version 2: state places on Assign and Checkpoint (restore, resize, swap through files),
-/// checksums on acknowledgements, the command service.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// checksums on acknowledgements, the command service. Version 3: `Diagnostics.coarse`.
+pub const PROTOCOL_VERSION: u32 = 3;
 
 /// A 3×3 tensor, row-major: `m[r][c]`. For κ, `m[0][1]` = ∂v_x/∂y (κ_αβ = ∂v_α/∂x_β);
 /// a 2D flow has a zero z row and column.

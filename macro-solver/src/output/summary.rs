@@ -115,8 +115,12 @@ pub struct Summary {
     pub mean_density: Real,
     /// Chains per fluid particle (chain-ensemble models; 0 otherwise).
     pub chains_per_particle: usize,
-    /// Chain-steps per wall-clock second over the flow (chains × particles × steps / s).
+    /// Chain-steps per wall-clock second over the flow (chains × particles × steps / s,
+    /// counted as if every particle carried chains, also under a per-particle policy).
     pub chain_steps_per_second: Real,
+    /// Under a per-particle policy: the share of particles the coarse stand-in carried,
+    /// (mean over the output times, at the end); `None` without one.
+    pub coarse_share: Option<(Real, Real)>,
     /// Largest mean v_x along the centreline y = 0 at the end (bins one spacing wide).
     pub centreline_max: Real,
     /// Mirror asymmetry of the centreline v_x about x = 0 at the end:

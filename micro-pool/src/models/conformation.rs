@@ -27,14 +27,16 @@ pub enum Law {
 }
 
 impl Law {
-    fn modes(&self) -> usize {
+    /// Number of mode tensors per particle.
+    pub fn modes(&self) -> usize {
         match self {
             Law::Ucm(_) => 1,
             Law::RoliePoly(p) | Law::RoliePolyNonstretch(p) => p.modes.len(),
         }
     }
 
-    fn modulus(&self, k: usize) -> Real {
+    /// Modulus G_k of mode k.
+    pub fn modulus(&self, k: usize) -> Real {
         match self {
             Law::Ucm(p) => p.g,
             Law::RoliePoly(p) | Law::RoliePolyNonstretch(p) => p.modes[k].g,
@@ -51,7 +53,7 @@ impl Law {
     /// mode carries more of the deviation than a fast one). Where that would make a mode
     /// tensor lose positive definiteness (strong compression), every mode takes A. The
     /// non-stretching law first drops the stretch: A ← 3A/tr A.
-    fn split(&self, a: &Mat3) -> Result<Vec<Mat3>, &'static str> {
+    pub fn split(&self, a: &Mat3) -> Result<Vec<Mat3>, &'static str> {
         if !a.iter().all(|x| x.is_finite()) {
             return Err("not finite");
         }
@@ -151,6 +153,43 @@ pub fn min_eigenvalue(a: &Mat3) -> Real {
     }
 }
 
+/// Why a conformation step failed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StepFailure {
+    /// A tensor became non-finite.
+    NonFinite,
+    /// A tensor lost positive definiteness (its smallest eigenvalue).
+    NotPositiveDefinite(Real),
+}
+
+/// One particle's time step: its mode tensors `a` under velocity gradient `kappa` over
+/// `dt` (Strang splitting, see the module docs); returns its stress Σ G_k (A_k − I).
+pub fn step_tensors(
+    law: &Law,
+    a: &mut [Mat3],
+    kappa: &Mat3,
+    dt: Real,
+) -> Result<Mat3, StepFailure> {
+    let e = deformation_step(kappa, dt);
+    let mut stress = Mat3::zeros();
+    for (m, am) in a.iter_mut().enumerate() {
+        let half = law.relax(m, am, kappa, 0.5 * dt);
+        let deformed = e * half * e.transpose();
+        let mut next = law.relax(m, &deformed, kappa, 0.5 * dt);
+        next = 0.5 * (next + next.transpose());
+        let lmin = min_eigenvalue(&next);
+        if !lmin.is_finite() || !next.iter().all(|x| x.is_finite()) {
+            return Err(StepFailure::NonFinite);
+        }
+        if lmin <= 0.0 {
+            return Err(StepFailure::NotPositiveDefinite(lmin));
+        }
+        *am = next;
+        stress += (next - Mat3::identity()) * law.modulus(m);
+    }
+    Ok(stress)
+}
+
 impl MicroModel for ConformationModel {
     fn kind(&self) -> ModelKind {
         self.kind
@@ -187,34 +226,20 @@ impl MicroModel for ConformationModel {
                         what: "κ",
                     });
                 }
-                let e = deformation_step(k, dt);
-                let mut stress = Mat3::zeros();
-                for (m, am) in a.iter_mut().enumerate() {
-                    let half = law.relax(m, am, k, 0.5 * dt);
-                    let deformed = e * half * e.transpose();
-                    let mut next = law.relax(m, &deformed, k, 0.5 * dt);
-                    next = 0.5 * (next + next.transpose());
-                    let lmin = min_eigenvalue(&next);
-                    if !lmin.is_finite() || !next.iter().all(|x| x.is_finite()) {
-                        return Err(MicroError::NonFinite {
-                            model: kind,
-                            particle,
-                            step: ctx.step,
-                            what: "conformation tensor",
-                        });
-                    }
-                    if lmin <= 0.0 {
-                        return Err(MicroError::NotPositiveDefinite {
-                            model: kind,
-                            particle,
-                            step: ctx.step,
-                            value: lmin,
-                        });
-                    }
-                    *am = next;
-                    stress += (next - Mat3::identity()) * law.modulus(m);
-                }
-                *s = stress;
+                *s = step_tensors(law, a, k, dt).map_err(|f| match f {
+                    StepFailure::NonFinite => MicroError::NonFinite {
+                        model: kind,
+                        particle,
+                        step: ctx.step,
+                        what: "conformation tensor",
+                    },
+                    StepFailure::NotPositiveDefinite(value) => MicroError::NotPositiveDefinite {
+                        model: kind,
+                        particle,
+                        step: ctx.step,
+                        value,
+                    },
+                })?;
                 Ok(())
             })
     }

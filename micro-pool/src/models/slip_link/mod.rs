@@ -114,11 +114,13 @@
 pub mod doi_takimoto;
 pub mod equilibration;
 pub mod neutral;
+pub mod policy;
 
 use crate::math::{Mat3, Real, deformation_step};
 use crate::model::{
     MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, check_shapes,
 };
+use crate::models::conformation::{Law, StepFailure, step_tensors};
 use crate::rng::{DOMAIN_INIT, DOMAIN_STEP, stream};
 use doi_takimoto::{Consts, Ensemble};
 use protocol::{Diagnostics, ModelKind, NS_BINS};
@@ -169,6 +171,10 @@ pub struct SlipLinkParams {
     /// values stand (default 1e-3; 0: a pass every step). See [`doi_takimoto`], step 2.
     #[serde(default = "default_strand_strain")]
     pub strand_strain: Real,
+    /// The per-particle model policy (`[model.policy]`, see [`policy`]): a Rolie-Poly
+    /// stand-in below a Weissenberg threshold, chains from the first step above it.
+    #[serde(default)]
+    pub policy: Option<policy::Policy>,
 }
 
 fn default_a_create() -> Real {
@@ -229,6 +235,7 @@ impl SlipLinkParams {
             equilibration: None,
             common_streams: false,
             strand_strain: default_strand_strain(),
+            policy: None,
         }
     }
 
@@ -274,6 +281,16 @@ impl SlipLinkParams {
         }
         if let Some(e) = &self.equilibration {
             e.validate()?;
+        }
+        if let Some(p) = &self.policy {
+            p.validate(self.z0, self.a_create, self.cr_defect_to_ends)?;
+            if self.common_streams {
+                return Err(MicroError::Param {
+                    key: "policy",
+                    value: "with common-streams = true".into(),
+                    allowed: "the per-particle policy and common random numbers exclude each other (particles upgraded at different steps no longer share chains)",
+                });
+            }
         }
         for (key, v) in [("eta0", self.eta0), ("tau-d", self.tau_d)] {
             if let Some(v) = v {
@@ -358,6 +375,48 @@ pub fn build(
     Ok(Box::new(SlipLink::new(p.clone(), first, count, seed)))
 }
 
+/// The per-particle policy of a model: the coarse law, thresholds, times, τd.
+struct Coarse {
+    law: Law,
+    wi_up: Real,
+    wi_down: Real,
+    history: Real,
+    settle: Real,
+    tau_d: Real,
+}
+
+/// A particle's place in the policy.
+#[derive(Debug, Clone, PartialEq)]
+struct Site {
+    /// D̄, the rate of deformation averaged over the policy's history.
+    dbar: Mat3,
+    /// How long its Wi has stayed at or below wi-down while it carried chains (τe).
+    calm: Real,
+    /// The stand-in's mode tensors while the stand-in carries it; empty with chains.
+    a: Vec<Mat3>,
+}
+
+impl Site {
+    fn chains() -> Site {
+        Site {
+            dbar: Mat3::zeros(),
+            calm: 0.0,
+            a: Vec::new(),
+        }
+    }
+}
+
+/// A site as stored: (D̄, calm, mode tensors), tensors as [xx, yy, zz, xy, xz, yz].
+type StoredSite = ([Real; 6], Real, Vec<[Real; 6]>);
+
+/// A decoded native state.
+#[derive(Default)]
+struct Decoded {
+    ens: Vec<Ensemble>,
+    marks: Vec<Mark>,
+    sites: Vec<Site>,
+}
+
 /// Report marks for the "since the previous report" hooking rate.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct Mark {
@@ -373,12 +432,17 @@ pub struct SlipLink {
     seed: u64,
     ens: Vec<Ensemble>,
     marks: Mutex<Vec<Mark>>,
+    /// The policy and its coarse law, when a policy is set.
+    coarse_law: Option<Coarse>,
+    /// Per particle: its place in the policy (D̄ = 0 and no stand-in without a policy).
+    sites: Vec<Site>,
 }
 
-/// Native state: `MSSSL003`, chains per particle (u64), particles (u64), then per
-/// particle a frame: its length (u64), the bincode of its ensemble, its report mark
-/// (hooks u64, time f64).
-const MAGIC: &[u8; 8] = b"MSSSL003";
+/// Native state: `MSSSL004`, chains per particle (u64), particles (u64), then per
+/// particle a frame: its length (u64), the bincode of (its ensemble, its site: D̄, the
+/// calm time and the stand-in's mode tensors, empty when it carries chains), its report
+/// mark (hooks u64, time f64).
+const MAGIC: &[u8; 8] = b"MSSSL004";
 const HEAD: usize = 24;
 
 fn import_err(msg: impl Into<String>) -> MicroError {
@@ -478,15 +542,16 @@ pub fn restore(
     let StatePayload::Native(bytes) = &state.payload else {
         return Err(import_err("restore needs a native slip-link state"));
     };
-    let (ens, marks) = m.decode(bytes)?;
-    if ens.len() != count {
+    let d = m.decode(bytes)?;
+    if d.ens.len() != count {
         return Err(import_err(format!(
             "state holds {} ensembles for {count} particles",
-            ens.len()
+            d.ens.len()
         )));
     }
-    m.ens = ens;
-    *m.marks.lock().expect("marks lock") = marks;
+    m.ens = d.ens;
+    m.sites = d.sites;
+    *m.marks.lock().expect("marks lock") = d.marks;
     Ok(Box::new(m))
 }
 
@@ -494,21 +559,44 @@ impl SlipLink {
     /// The initial state for particles `first .. first + count`, each drawn from its own
     /// `(seed, DOMAIN_INIT, particle)` stream.
     pub fn new(params: SlipLinkParams, first: usize, count: usize, seed: u64) -> Self {
-        let consts = params.consts();
-        let ens = Self::initial(&params, first, count, seed);
-        SlipLink {
-            params,
-            consts,
-            first,
-            seed,
-            ens,
-            marks: Mutex::new(vec![Mark::default(); count]),
-        }
+        let mut m = Self::new_empty(params, first, seed);
+        m.ens = Self::initial(&m.params, first, count, seed);
+        m.marks = Mutex::new(vec![Mark::default(); count]);
+        m.sites = m.initial_sites(count);
+        m
+    }
+
+    /// Every particle on the stand-in at equilibrium under a policy, else chains.
+    fn initial_sites(&self, count: usize) -> Vec<Site> {
+        let a = match &self.coarse_law {
+            Some(c) => vec![Mat3::identity(); c.law.modes()],
+            None => Vec::new(),
+        };
+        vec![
+            Site {
+                a,
+                ..Site::chains()
+            };
+            count
+        ]
+    }
+
+    /// Particles the coarse stand-in carries now (0 without a policy).
+    pub fn coarse_count(&self) -> usize {
+        self.sites.iter().filter(|c| !c.a.is_empty()).count()
     }
 
     /// A model for particles from `first` holding no ensemble yet ([`Self::set_ensembles`]).
     pub fn new_empty(params: SlipLinkParams, first: usize, seed: u64) -> Self {
         let consts = params.consts();
+        let coarse_law = params.policy.as_ref().map(|p| Coarse {
+            law: p.law(),
+            wi_up: p.wi_up,
+            wi_down: p.wi_down(),
+            history: p.history,
+            settle: p.settle,
+            tau_d: params.relaxation_times().tau_d,
+        });
         SlipLink {
             params,
             consts,
@@ -516,6 +604,8 @@ impl SlipLink {
             seed,
             ens: Vec::new(),
             marks: Mutex::new(Vec::new()),
+            coarse_law,
+            sites: Vec::new(),
         }
     }
 
@@ -533,6 +623,7 @@ impl SlipLink {
                 time: e.counters().time,
             })
             .collect();
+        self.sites = self.initial_sites(ens.len());
         self.ens = ens;
     }
 
@@ -587,8 +678,15 @@ impl SlipLink {
             .ens
             .par_iter()
             .zip(marks.par_iter())
-            .map(|(e, m)| {
-                let body = bincode::serde::encode_to_vec(e, bincode::config::standard())
+            .zip(self.sites.par_iter())
+            .map(|((e, m), c)| {
+                use crate::math::sym_to_array;
+                let c: StoredSite = (
+                    sym_to_array(&c.dbar),
+                    c.calm,
+                    c.a.iter().map(sym_to_array).collect(),
+                );
+                let body = bincode::serde::encode_to_vec((e, c), bincode::config::standard())
                     .expect("ensembles encode");
                 let mut f = Vec::with_capacity(body.len() + 24);
                 f.extend_from_slice(&(body.len() as u64 + 16).to_le_bytes());
@@ -602,7 +700,7 @@ impl SlipLink {
         assemble(self.params.chains, &refs)
     }
 
-    fn decode(&self, bytes: &[u8]) -> Result<(Vec<Ensemble>, Vec<Mark>), MicroError> {
+    fn decode(&self, bytes: &[u8]) -> Result<Decoded, MicroError> {
         let (np, frames) = frames(bytes)?;
         if np != self.params.chains {
             return Err(MicroError::Import(format!(
@@ -621,7 +719,8 @@ impl SlipLink {
                     return Err(bad("frame too short".into()));
                 }
                 let (ens, mark) = body.split_at(body.len() - 16);
-                let (e, used): (Ensemble, usize) =
+                type Frame = (Ensemble, StoredSite);
+                let ((e, c), used): (Frame, usize) =
                     bincode::serde::decode_from_slice(ens, bincode::config::standard())
                         .map_err(|e| bad(format!("slip-link state: {e}")))?;
                 if used != ens.len() {
@@ -631,15 +730,43 @@ impl SlipLink {
                     return Err(bad(format!("ensemble of {} chains", e.chains())));
                 }
                 e.check().map_err(bad)?;
+                let want = self.coarse_law.as_ref().map_or(0, |c| c.law.modes());
+                if !(c.2.is_empty() || c.2.len() == want) {
+                    return Err(bad(format!(
+                        "{} coarse tensors, the model's policy has {want}",
+                        c.2.len()
+                    )));
+                }
+                use crate::math::sym_from_array;
+                let c = Site {
+                    dbar: sym_from_array(&c.0),
+                    calm: c.1,
+                    a: c.2.iter().map(sym_from_array).collect(),
+                };
                 let mark = Mark {
                     hooks: u64::from_le_bytes(mark[..8].try_into().expect("8 bytes")),
                     time: Real::from_le_bytes(mark[8..].try_into().expect("8 bytes")),
                 };
-                Ok((e, mark))
+                Ok((e, mark, c))
             })
             .collect::<Result<Vec<_>, _>>()
-            .map(|v| v.into_iter().unzip())
+            .map(|v| {
+                let mut d = Decoded::default();
+                for (e, m, c) in v {
+                    d.ens.push(e);
+                    d.marks.push(m);
+                    d.sites.push(c);
+                }
+                d
+            })
     }
+}
+
+/// The coarse stand-in's stress Σ G_k (A_k − I) per chain.
+fn coarse_stress(law: &Law, a: &[Mat3]) -> Mat3 {
+    a.iter().enumerate().fold(Mat3::zeros(), |s, (k, ak)| {
+        s + (ak - Mat3::identity()) * law.modulus(k)
+    })
 }
 
 impl MicroModel for SlipLink {
@@ -662,11 +789,13 @@ impl MicroModel for SlipLink {
         check_shapes(self.ens.len(), kappa, sigma)?;
         let (first, seed, k) = (self.first, self.seed, self.consts);
         let common = self.params.common_streams;
+        let coarse_law = self.coarse_law.as_ref();
         self.ens
             .par_iter_mut()
+            .zip(self.sites.par_iter_mut())
             .zip(kappa.par_iter().zip(sigma.par_iter_mut()))
             .enumerate()
-            .try_for_each(|(p, (e, (kap, s)))| {
+            .try_for_each(|(p, ((e, site), (kap, s)))| {
                 let particle = first + p;
                 if !kap.iter().all(|x| x.is_finite()) {
                     return Err(MicroError::NonFinite {
@@ -675,6 +804,43 @@ impl MicroModel for SlipLink {
                         step: ctx.step,
                         what: "κ",
                     });
+                }
+                let mut wi = 0.0;
+                if let Some(c) = coarse_law {
+                    site.dbar = policy::filtered_rate(&site.dbar, kap, ctx.dt, c.history);
+                    wi = policy::weissenberg(&site.dbar, c.tau_d);
+                }
+                if let (false, Some(c)) = (site.a.is_empty(), coarse_law) {
+                    if wi <= c.wi_up {
+                        *s = step_tensors(&c.law, &mut site.a, kap, ctx.dt).map_err(
+                            |f| match f {
+                                StepFailure::NonFinite => MicroError::NonFinite {
+                                    model: ModelKind::SlipLink,
+                                    particle,
+                                    step: ctx.step,
+                                    what: "coarse (Rolie-Poly) conformation tensor",
+                                },
+                                StepFailure::NotPositiveDefinite(value) => {
+                                    MicroError::NotPositiveDefinite {
+                                        model: ModelKind::SlipLink,
+                                        particle,
+                                        step: ctx.step,
+                                        value,
+                                    }
+                                }
+                            },
+                        )?;
+                        return Ok(());
+                    }
+                    // Upgrade: the chains take the stand-in's stress, then this step.
+                    let excess = coarse_stress(&c.law, &site.a);
+                    neutral::impose(e, &excess, &k).map_err(|why| MicroError::Upgrade {
+                        particle,
+                        step: ctx.step,
+                        why,
+                    })?;
+                    site.a.clear();
+                    site.calm = 0.0;
                 }
                 let moved = kap.iter().any(|x| *x != 0.0);
                 let ef = if moved {
@@ -693,6 +859,21 @@ impl MicroModel for SlipLink {
                         what: "stress",
                     });
                 }
+                if let Some(c) = coarse_law.filter(|c| c.wi_down > 0.0) {
+                    site.calm = if wi <= c.wi_down {
+                        site.calm + ctx.dt
+                    } else {
+                        0.0
+                    };
+                    if site.calm >= c.settle
+                        && let Some(a) = policy::downgrade(&c.law, s)
+                    {
+                        // Downgrade: the stand-in starts from the chains' stress; the
+                        // chains wait, as they are, for the next upgrade.
+                        site.a = a;
+                        site.calm = 0.0;
+                    }
+                }
                 Ok(())
             })
     }
@@ -706,17 +887,40 @@ impl MicroModel for SlipLink {
     }
 
     fn stress(&self, sigma: &mut [Mat3]) {
-        for (s, e) in sigma.iter_mut().zip(&self.ens) {
-            *s = e.raw_stress() - Mat3::identity() * self.consts.sigma_eq;
+        for ((s, e), c) in sigma.iter_mut().zip(&self.ens).zip(&self.sites) {
+            *s = match &self.coarse_law {
+                Some(p) if !c.a.is_empty() => coarse_stress(&p.law, &c.a),
+                _ => e.raw_stress() - Mat3::identity() * self.consts.sigma_eq,
+            };
         }
     }
 
     fn diagnostics(&self, out: &mut [Diagnostics]) {
         let mut marks = self.marks.lock().expect("marks lock");
         let np = self.params.chains as Real;
-        for ((d, e), mark) in out.iter_mut().zip(&self.ens).zip(marks.iter_mut()) {
+        for (((d, e), mark), c) in out
+            .iter_mut()
+            .zip(&self.ens)
+            .zip(marks.iter_mut())
+            .zip(&self.sites)
+        {
             let mut ns = [0.0; NS_BINS];
             let (z, w, send, l) = e.observe(&mut ns);
+            if let (Some(p), false) = (&self.coarse_law, c.a.is_empty()) {
+                // The stand-in carries it: equilibrium chain statistics, W from σ(p).
+                let g0 = neutral::modulus(&self.consts);
+                let a = Mat3::identity() + coarse_stress(&p.law, &c.a) / g0;
+                *d = Diagnostics {
+                    z_mean: z,
+                    w: crate::math::sym_to_array(&(a * (w.trace() / 3.0))),
+                    s_head: send,
+                    contour: l,
+                    hooking_rate: 0.0,
+                    n_s: ns,
+                    coarse: 1.0,
+                };
+                continue;
+            }
             let c = e.counters();
             let dt = c.time - mark.time;
             let rate = if dt > 0.0 {
@@ -735,6 +939,7 @@ impl MicroModel for SlipLink {
                 contour: l,
                 hooking_rate: rate,
                 n_s: ns,
+                coarse: 0.0,
             };
         }
     }
@@ -758,7 +963,16 @@ impl MicroModel for SlipLink {
                 conformation: self
                     .ens
                     .par_iter()
-                    .map(|e| crate::math::sym_to_array(&neutral::conformation(e, &self.consts)))
+                    .zip(self.sites.par_iter())
+                    .map(|(e, c)| {
+                        crate::math::sym_to_array(&match &self.coarse_law {
+                            Some(p) if !c.a.is_empty() => {
+                                Mat3::identity()
+                                    + coarse_stress(&p.law, &c.a) / neutral::modulus(&self.consts)
+                            }
+                            _ => neutral::conformation(e, &self.consts),
+                        })
+                    })
                     .collect(),
             },
         }
@@ -777,21 +991,24 @@ impl MicroModel for SlipLink {
         let mut marks = None;
         match (&state.payload, state.model) {
             (StatePayload::Native(bytes), ModelKind::SlipLink) => {
-                let (ens, m) = self.decode(bytes)?;
-                if ens.len() != self.ens.len() {
+                let d = self.decode(bytes)?;
+                if d.ens.len() != self.ens.len() {
                     return Err(MicroError::Import(format!(
                         "state holds {} ensembles for {} particles",
-                        ens.len(),
+                        d.ens.len(),
                         state.count
                     )));
                 }
-                self.ens = ens;
-                marks = Some(m);
+                self.ens = d.ens;
+                self.sites = d.sites;
+                marks = Some(d.marks);
             }
             (StatePayload::None, _) => {
                 self.ens = Self::initial(&self.params, self.first, self.ens.len(), self.seed);
+                self.sites = self.initial_sites(self.ens.len());
             }
             (StatePayload::Conformation(a), _) if a.len() == self.ens.len() => {
+                self.sites.iter_mut().for_each(|c| *c = Site::chains());
                 for (i, (e, t)) in self.ens.iter_mut().zip(a).enumerate() {
                     let m = crate::math::sym_from_array(t);
                     let eig = m.symmetric_eigen();
@@ -814,6 +1031,7 @@ impl MicroModel for SlipLink {
                 },
                 _,
             ) if a.len() == self.ens.len() => {
+                self.sites.iter_mut().for_each(|c| *c = Site::chains());
                 let (first, k, g) = (self.first, self.consts, *modulus);
                 self.ens
                     .par_iter_mut()
