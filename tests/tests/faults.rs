@@ -144,9 +144,9 @@ fn a_worker_of_another_protocol_version_is_refused_and_the_run_goes_on() {
         assert_eq!(reason, Some(RejectReason::ProtocolVersion));
         let notes = pool.notes();
         assert!(
-            notes
-                .iter()
-                .any(|t| t.contains("speaks protocol version 999, this run version 2")),
+            notes.iter().any(|t| t.contains(&format!(
+                "speaks protocol version 999, this run version {PROTOCOL_VERSION}"
+            ))),
             "{notes:?}"
         );
         pool.step(&ctx(step), &kappa(n, step), &mut s).unwrap();
@@ -167,7 +167,9 @@ fn a_worker_of_another_protocol_version_is_refused_and_the_run_goes_on() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{err}");
         assert!(
-            err.contains("written by protocol version 999, this binary speaks version 2"),
+            err.contains(&format!(
+                "written by protocol version 999, this binary speaks version {PROTOCOL_VERSION}"
+            )),
             "{err}"
         );
     })

@@ -790,6 +790,11 @@ impl MicroModel for SlipLink {
         let (first, seed, k) = (self.first, self.seed, self.consts);
         let common = self.params.common_streams;
         let coarse_law = self.coarse_law.as_ref();
+        assert_eq!(
+            self.sites.len(),
+            self.ens.len(),
+            "one policy site per particle"
+        );
         self.ens
             .par_iter_mut()
             .zip(self.sites.par_iter_mut())
