@@ -8,6 +8,18 @@ use micro_pool::models::slip_link::{SlipLinkParams, equilibration::Equilibration
 use micro_pool::{Diagnostics, ModelParams, StepCtx};
 use mss_tests::*;
 
+/// A pool of two spawned single-threaded workers (seed 3) for `n` particles.
+fn two_workers(params: &ModelParams, n: usize, dir: &TempDir, tag: &str) -> IceoryxPool {
+    let mut o = PoolOptions::spawn(2, dir.path());
+    o.workers = WorkerSource::Spawn {
+        count: 2,
+        exe: Some(bin("mss")),
+        threads: Some(1),
+    };
+    o.prefix = Some(unique_prefix(tag));
+    IceoryxPool::launch(params, n, 3, o).unwrap()
+}
+
 fn trace(c: &mut dyn Coupling, n: usize, steps: u64) -> (Vec<u64>, Vec<Diagnostics>) {
     trace_at(c, n, steps, 0.05, 1.0)
 }
@@ -68,14 +80,7 @@ fn slip_link_in_process_and_two_workers_bit_identical() {
         let mut inproc = InProcess::new(&params, n, 3).unwrap();
         let (reference, ref_diag) = trace(&mut inproc, n, 200);
         let dir = TempDir::new("slw");
-        let mut o = PoolOptions::spawn(2, dir.path());
-        o.workers = WorkerSource::Spawn {
-            count: 2,
-            exe: Some(bin("mss")),
-            threads: Some(1),
-        };
-        o.prefix = Some(unique_prefix("slw"));
-        let mut pool = IceoryxPool::launch(&params, n, 3, o).unwrap();
+        let mut pool = two_workers(&params, n, &dir, "slw");
         let (got, diag) = trace(&mut pool, n, 200);
         pool.shutdown().unwrap();
         assert!(
@@ -115,14 +120,7 @@ fn slip_link_policy_in_process_and_two_workers_bit_identical() {
             "coarse flags {coarse:?}"
         );
         let dir = TempDir::new("slp");
-        let mut o = PoolOptions::spawn(2, dir.path());
-        o.workers = WorkerSource::Spawn {
-            count: 2,
-            exe: Some(bin("mss")),
-            threads: Some(1),
-        };
-        o.prefix = Some(unique_prefix("slp"));
-        let mut pool = IceoryxPool::launch(&params, n, 3, o).unwrap();
+        let mut pool = two_workers(&params, n, &dir, "slp");
         let (got, diag) = trace_at(&mut pool, n, 200, rate, 0.0);
         pool.shutdown().unwrap();
         assert!(

@@ -810,10 +810,13 @@ impl MicroModel for SlipLink {
                         what: "κ",
                     });
                 }
+                // Wi only where it decides something: on the stand-in, or with downgrades.
                 let mut wi = 0.0;
                 if let Some(c) = coarse_law {
                     site.dbar = policy::filtered_rate(&site.dbar, kap, ctx.dt, c.history);
-                    wi = policy::weissenberg(&site.dbar, c.tau_d);
+                    if !site.a.is_empty() || c.wi_down > 0.0 {
+                        wi = policy::weissenberg(&site.dbar, c.tau_d);
+                    }
                 }
                 if let (false, Some(c)) = (site.a.is_empty(), coarse_law) {
                     if wi <= c.wi_up {

@@ -18,7 +18,7 @@ fn model(np: usize, first: usize, count: usize, seed: u64) -> SlipLink {
 }
 
 /// Advances `m` over steps `from..to` under per-particle κ, returning the last stresses.
-fn run_steps(m: &mut SlipLink, from: u64, to: u64, dt: Real, kappa: &[Mat3]) -> Vec<Mat3> {
+fn run_steps(m: &mut dyn MicroModel, from: u64, to: u64, dt: Real, kappa: &[Mat3]) -> Vec<Mat3> {
     let mut s = vec![Mat3::zeros(); m.count()];
     for step in from..to {
         let ctx = StepCtx {
@@ -794,16 +794,7 @@ fn policy_runs_the_stand_in_below_its_threshold_and_chains_above() {
     check_all(&m);
     let rp = crate::rheo::rp_fit::slip_link_fit();
     let mut r = crate::models::build_model(&rp, 0, 3, 5).unwrap();
-    let mut sr = vec![Mat3::zeros(); 3];
-    for step in 0..400 {
-        let ctx = StepCtx {
-            step,
-            time: step as Real * 0.05,
-            dt: 0.05,
-            seed: 11,
-        };
-        r.advance(&ctx, &k, &mut sr).unwrap();
-    }
+    let sr = run_steps(r.as_mut(), 0, 400, 0.05, &k);
     assert_eq!(s[0], sr[0]);
     assert_eq!(s[1], sr[1]);
     assert!(s[1][(0, 1)] > 0.0);
