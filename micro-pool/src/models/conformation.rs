@@ -35,6 +35,13 @@ impl Law {
         }
     }
 
+    /// The stress Σ G_k (A_k − I) of one particle's mode tensors `a`.
+    pub fn stress(&self, a: &[Mat3]) -> Mat3 {
+        a.iter().enumerate().fold(Mat3::zeros(), |s, (k, ak)| {
+            s + (ak - Mat3::identity()) * self.modulus(k)
+        })
+    }
+
     /// Modulus G_k of mode k.
     pub fn modulus(&self, k: usize) -> Real {
         match self {
@@ -135,9 +142,7 @@ impl ConformationModel {
 
     fn stress_of(&self, p: usize) -> Mat3 {
         let nm = self.law.modes();
-        (0..nm).fold(Mat3::zeros(), |s, k| {
-            s + (self.a[p * nm + k] - Mat3::identity()) * self.law.modulus(k)
-        })
+        self.law.stress(&self.a[p * nm..(p + 1) * nm])
     }
 }
 

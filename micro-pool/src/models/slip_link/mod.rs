@@ -762,13 +762,6 @@ impl SlipLink {
     }
 }
 
-/// The coarse stand-in's stress Σ G_k (A_k − I) per chain.
-fn coarse_stress(law: &Law, a: &[Mat3]) -> Mat3 {
-    a.iter().enumerate().fold(Mat3::zeros(), |s, (k, ak)| {
-        s + (ak - Mat3::identity()) * law.modulus(k)
-    })
-}
-
 impl MicroModel for SlipLink {
     fn kind(&self) -> ModelKind {
         ModelKind::SlipLink
@@ -841,7 +834,7 @@ impl MicroModel for SlipLink {
                         return Ok(());
                     }
                     // Upgrade: the chains take the stand-in's stress, then this step.
-                    let excess = coarse_stress(&c.law, &site.a);
+                    let excess = c.law.stress(&site.a);
                     neutral::impose(e, &excess, &k).map_err(|why| MicroError::Upgrade {
                         particle,
                         step: ctx.step,
@@ -897,7 +890,7 @@ impl MicroModel for SlipLink {
     fn stress(&self, sigma: &mut [Mat3]) {
         for ((s, e), c) in sigma.iter_mut().zip(&self.ens).zip(&self.sites) {
             *s = match &self.coarse_law {
-                Some(p) if !c.a.is_empty() => coarse_stress(&p.law, &c.a),
+                Some(p) if !c.a.is_empty() => p.law.stress(&c.a),
                 _ => e.raw_stress() - Mat3::identity() * self.consts.sigma_eq,
             };
         }
@@ -917,7 +910,7 @@ impl MicroModel for SlipLink {
             if let (Some(p), false) = (&self.coarse_law, c.a.is_empty()) {
                 // The stand-in carries it: equilibrium chain statistics, W from σ(p).
                 let g0 = neutral::modulus(&self.consts);
-                let a = Mat3::identity() + coarse_stress(&p.law, &c.a) / g0;
+                let a = Mat3::identity() + p.law.stress(&c.a) / g0;
                 *d = Diagnostics {
                     z_mean: z,
                     w: crate::math::sym_to_array(&(a * (w.trace() / 3.0))),
@@ -976,7 +969,7 @@ impl MicroModel for SlipLink {
                         crate::math::sym_to_array(&match &self.coarse_law {
                             Some(p) if !c.a.is_empty() => {
                                 Mat3::identity()
-                                    + coarse_stress(&p.law, &c.a) / neutral::modulus(&self.consts)
+                                    + p.law.stress(&c.a) / neutral::modulus(&self.consts)
                             }
                             _ => neutral::conformation(e, &self.consts),
                         })
