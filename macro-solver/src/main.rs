@@ -341,7 +341,7 @@ fn main_inner() -> anyhow::Result<()> {
                 variants
             };
             let file = config.display().to_string();
-            let rows = macro_solver::pareto::sweep(
+            let sweep = macro_solver::pareto::sweep(
                 &text,
                 &file,
                 &variants,
@@ -350,13 +350,12 @@ fn main_inner() -> anyhow::Result<()> {
                 &runs,
                 &out,
             )?;
-            let refdir = reference.unwrap_or_else(|| rows[0].dir.clone());
-            let csv = macro_solver::pareto::csv(&rows, &refdir);
+            let csv = macro_solver::pareto::csv(&sweep);
             std::fs::create_dir_all(&out)
                 .map_err(|e| anyhow::anyhow!("--out {}: {e}", out.display()))?;
             std::fs::write(out.join("pareto.csv"), &csv)?;
             macro_solver::pareto::png(
-                &rows,
+                &sweep.rows,
                 &out.join("pareto.png"),
                 &format!("{file}: error against wall time"),
             )?;

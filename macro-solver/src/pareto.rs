@@ -11,8 +11,9 @@
 //! with wi-up = X) and `ref` (the config as it is). The error
 //! score of a variant is the worst of its errors over the tolerances of issue 7:
 //! max(vx_rms / 2 %, psd_rms / 5 %, θ / 3°), each tolerance raised to the seed-to-seed
-//! spread of the reference where that is larger (a variant that differs from the first only
-//! by `seed<N>` measures it); a score ≤ 1 meets them.
+//! spread where that is larger (measured by two runs of the sweep whose configs differ by
+//! their seed alone, the reference and its `seed<N>` twin when there is one; the CSV names
+//! the pair); a score ≤ 1 meets them.
 
 use crate::config::Config;
 use crate::figures::Table;
@@ -372,6 +373,18 @@ pub struct Row {
     pub front: bool,
 }
 
+/// What a sweep measured.
+#[derive(Debug, Clone)]
+pub struct Sweep {
+    /// One row per variant and finished run, in order.
+    pub rows: Vec<Row>,
+    /// The run every row is compared with.
+    pub reference: PathBuf,
+    /// The two runs that differ by their seed alone, and their differences (the
+    /// seed-to-seed spread that raises the tolerances), when the sweep has such a pair.
+    pub spread: Option<(PathBuf, PathBuf, Errors)>,
+}
+
 /// Run the sweep: each variant of the config in `base_text` into `out/<name>-<label>`
 /// (reusing a finished run there when its config is the same), then the finished runs
 /// `extra` as they are, all compared with `reference` (a run directory) or, without it,
@@ -384,13 +397,14 @@ pub fn sweep(
     workers: Option<usize>,
     extra: &[PathBuf],
     out: &Path,
-) -> anyhow::Result<Vec<Row>> {
+) -> anyhow::Result<Sweep> {
     let base = Config::from_str(base_text, file)?;
     let name = base.name().to_string();
     let parsed: Vec<Variant> = variants
         .iter()
         .map(|v| Variant::parse(v).map_err(anyhow::Error::msg))
         .collect::<anyhow::Result<_>>()?;
+    // (variant, run directory, wall, chain-steps/s)
     let mut done: Vec<(Variant, PathBuf, f64, f64)> = Vec::new();
     for v in &parsed {
         let text = v.apply(base_text, &name).map_err(anyhow::Error::msg)?;
@@ -447,27 +461,36 @@ pub fn sweep(
             .map(|d| d.1.clone())
             .ok_or_else(|| anyhow::anyhow!("no variants"))?,
     };
+    // The seed-to-seed spread: the errors between two runs whose configs differ by their
+    // seed alone (`seed2` beside `ref`, `k20-seed2` beside `k20`, or finished runs of
+    // --run). A pair with the reference in it is preferred (then it is the reference's
+    // spread); otherwise the first such pair of the sweep, named in the CSV.
+    let dirs: Vec<PathBuf> = std::iter::once(refdir.clone())
+        .chain(done.iter().map(|d| d.1.clone()).filter(|d| *d != refdir))
+        .collect();
+    let mut spread = None;
+    'pairs: for (i, a) in dirs.iter().enumerate() {
+        for b in &dirs[i + 1..] {
+            if differs_by_seed_only(a, b)? {
+                spread = Some((a.clone(), b.clone()));
+                break 'pairs;
+            }
+        }
+    }
+    let floor = match &spread {
+        Some((a, b)) => {
+            eprintln!(
+                "pareto: {} and {} differ by their seed alone: their differences are the seed-to-seed spread",
+                a.display(),
+                b.display()
+            );
+            Some(compare(a, b)?)
+        }
+        None => None,
+    };
     let mut rows = Vec::new();
-    let mut floor = None;
-    // The seed-to-seed spread: a variant that differs from the first (the reference) by
-    // its seed alone, e.g. `seed2` beside `ref`, `k20-seed2` beside `k20`.
-    let first = done.first().map(|d| Variant {
-        label: String::new(),
-        seed: None,
-        ..d.0.clone()
-    });
     for (v, dir, wall, cps) in done {
         let errors = compare(&refdir, &dir)?;
-        let seed_only = v.seed.is_some()
-            && first.as_ref()
-                == Some(&Variant {
-                    label: String::new(),
-                    seed: None,
-                    ..v.clone()
-                });
-        if seed_only && reference.is_none() {
-            floor = Some(errors);
-        }
         rows.push(Row {
             label: v.label,
             errors,
@@ -485,15 +508,58 @@ pub fn sweep(
     for (r, f) in rows.iter_mut().zip(front(&pts)) {
         r.front = f;
     }
-    Ok(rows)
+    Ok(Sweep {
+        rows,
+        reference: refdir,
+        spread: spread.map(|(a, b)| (a, b, floor.unwrap_or_default())),
+    })
+}
+
+/// Whether the configs (`config.toml`) of two run directories differ by their `seed`
+/// alone (the scene `name` aside), the seeds being different.
+pub fn differs_by_seed_only(a: &Path, b: &Path) -> anyhow::Result<bool> {
+    let read = |d: &Path| -> anyhow::Result<toml::Table> {
+        let p = d.join("config.toml");
+        let text =
+            std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        text.parse::<toml::Table>()
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
+    };
+    let (mut ta, mut tb) = (read(a)?, read(b)?);
+    let (sa, sb) = (ta.remove("seed"), tb.remove("seed"));
+    ta.remove("name");
+    tb.remove("name");
+    Ok(sa != sb && ta == tb)
 }
 
 /// `pareto.csv`.
-pub fn csv(rows: &[Row], reference: &Path) -> String {
+pub fn csv(sweep: &Sweep) -> String {
+    let rows = &sweep.rows;
     let mut s = format!(
-        "# reference: {}\n# score = max(vx_rms/{TOL_VX}, psd_rms/{TOL_PSD}, theta_max/{TOL_THETA}), each tolerance raised to the seed-to-seed spread of the reference (a `seed<N>` variant) where that is larger; <= 1 meets issue 7's tolerances\n",
-        reference.display()
+        "# reference: {}\n# score = max(vx_rms/{TOL_VX}, psd_rms/{TOL_PSD}, theta_max/{TOL_THETA}), each tolerance raised to the seed-to-seed spread (two runs that differ by their seed alone) where that is larger; <= 1 meets issue 7's tolerances\n",
+        sweep.reference.display()
     );
+    match &sweep.spread {
+        Some((a, b, e)) => {
+            let _ = writeln!(
+                s,
+                "# seed-to-seed spread: {} against {}{}: vx_rms {:.4e}, psd_rms {:.4e}, theta_max {:.3}",
+                b.display(),
+                a.display(),
+                if *a == sweep.reference {
+                    " (the reference's)"
+                } else {
+                    " (not the reference's: a pair of other runs)"
+                },
+                e.vx_rms,
+                e.psd_rms,
+                e.theta_max
+            );
+        }
+        None => {
+            s.push_str("# seed-to-seed spread: none (no two runs differ by their seed alone)\n")
+        }
+    }
     s.push_str("variant,wall_seconds,chain_steps_per_second,vx_rms,vx_max,psd_rms,lambda_max,theta_max,oriented_probes,z_rms,score,pareto\n");
     for r in rows {
         let e = &r.errors;
@@ -584,6 +650,124 @@ mod tests {
                 && e.contains(&missing.display().to_string())
                 && e.contains("summary.json"),
             "{e}"
+        );
+    }
+
+    #[test]
+    fn finished_runs_that_differ_by_seed_alone_are_recognised() {
+        let base = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/condition-ii-quick.toml"),
+        )
+        .unwrap();
+        let root = std::env::temp_dir().join(format!("mss-pareto-seed-{}", std::process::id()));
+        let write = |dir: &str, label: &str| {
+            let text = Variant::parse(label).unwrap().apply(&base, dir).unwrap();
+            let cfg = Config::from_str(&text, dir).unwrap();
+            let d = root.join(dir);
+            std::fs::create_dir_all(&d).unwrap();
+            std::fs::write(d.join("config.toml"), cfg.resolved_toml()).unwrap();
+            d
+        };
+        let (a, b, c, d) = (
+            write("a", "k20"),
+            write("b", "k20-seed7"),
+            write("c", "k10-seed7"),
+            write("d", "k20"),
+        );
+        let r = (
+            differs_by_seed_only(&a, &b).unwrap(),
+            differs_by_seed_only(&a, &c).unwrap(),
+            differs_by_seed_only(&a, &d).unwrap(),
+        );
+        let missing = differs_by_seed_only(&a, &root.join("none"))
+            .unwrap_err()
+            .to_string();
+        let _ = std::fs::remove_dir_all(&root);
+        // b: the seed alone; c: the seed and k; d: the same seed (not a spread).
+        assert_eq!(r, (true, false, false));
+        assert!(missing.contains("config.toml"), "{missing}");
+    }
+
+    /// A finished run of `label` (a variant of the quick config) whose centreline v_x is
+    /// the reference's times `1 + dv`, everything else equal.
+    fn fake_run(root: &Path, dir: &str, label: &str, dv: f64) -> PathBuf {
+        let base = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/condition-ii-quick.toml"),
+        )
+        .unwrap();
+        let cfg = Config::from_str(
+            &Variant::parse(label).unwrap().apply(&base, dir).unwrap(),
+            dir,
+        )
+        .unwrap();
+        let d = root.join(dir);
+        std::fs::create_dir_all(&d).unwrap();
+        let w = |f: &str, t: String| std::fs::write(d.join(f), t).unwrap();
+        w("config.toml", cfg.resolved_toml());
+        w(
+            "summary.json",
+            format!(r#"{{"scene": "{dir}", "wall_seconds": 10.0, "chain_steps_per_second": 1.0}}"#),
+        );
+        let line: String = (0..10)
+            .map(|i| format!("{i},{},1.0\n", 0.1 * (1.0 + dv)))
+            .collect();
+        w("avg_line_y0.csv", format!("x,vx,psd\n{line}"));
+        w("probes.csv", "x,y,lambda_max,theta\n0,0,0.5,10.0\n".into());
+        w("fields_avg.csv", "x,y,z,count\n0.5,0.5,7.0,3\n".into());
+        d
+    }
+
+    #[test]
+    fn the_seed_spread_of_finished_runs_raises_the_tolerances() {
+        let root = std::env::temp_dir().join(format!("mss-pareto-floor-{}", std::process::id()));
+        let reference = fake_run(&root, "ref", "k20", 0.0);
+        let twin = fake_run(&root, "twin", "k20-seed2", 0.03);
+        let other = fake_run(&root, "other", "k10", 0.025);
+        let base = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/condition-ii-quick.toml"),
+        )
+        .unwrap();
+        let with = sweep(
+            &base,
+            "quick",
+            &[],
+            None,
+            None,
+            &[reference.clone(), twin.clone(), other.clone()],
+            &root,
+        )
+        .unwrap();
+        let without = sweep(
+            &base,
+            "quick",
+            &[],
+            None,
+            None,
+            &[reference.clone(), other],
+            &root,
+        )
+        .unwrap();
+        let text = csv(&with);
+        let _ = std::fs::remove_dir_all(&root);
+        let score =
+            |s: &Sweep, label: &str| s.rows.iter().find(|r| r.label == label).unwrap().score;
+        // v_x 2.5 % off: over the 2 % tolerance alone, inside the 3 % seed spread.
+        assert!(
+            (score(&without, "other") - 1.25).abs() < 1e-9,
+            "{}",
+            score(&without, "other")
+        );
+        assert!(
+            (score(&with, "other") - 2.5 / 3.0).abs() < 1e-9,
+            "{}",
+            score(&with, "other")
+        );
+        assert!(without.spread.is_none());
+        let (a, b, _) = with.spread.as_ref().unwrap();
+        assert_eq!((a, b), (&reference, &twin));
+        assert!(
+            text.contains("seed-to-seed spread") && text.contains("(the reference's)"),
+            "{text}"
         );
     }
 
