@@ -516,13 +516,16 @@ pub fn sweep(
 }
 
 /// Whether the configs (`config.toml`) of two run directories differ by their `seed`
-/// alone (the scene `name` aside), the seeds being different.
+/// alone (the scene `name` aside), the seeds being different. Each is read and resolved
+/// again by this build, so a key a later build added with its default does not count.
 pub fn differs_by_seed_only(a: &Path, b: &Path) -> anyhow::Result<bool> {
     let read = |d: &Path| -> anyhow::Result<toml::Table> {
         let p = d.join("config.toml");
         let text =
             std::fs::read_to_string(&p).map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
-        text.parse::<toml::Table>()
+        let resolved = Config::from_str(&text, &p.display().to_string())?.resolved_toml();
+        resolved
+            .parse::<toml::Table>()
             .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))
     };
     let (mut ta, mut tb) = (read(a)?, read(b)?);
@@ -679,12 +682,25 @@ mod tests {
             differs_by_seed_only(&a, &c).unwrap(),
             differs_by_seed_only(&a, &d).unwrap(),
         );
+        // A config written by an older build, without a key that has its default now.
+        let old = root.join("old");
+        std::fs::create_dir_all(&old).unwrap();
+        let text = std::fs::read_to_string(b.join("config.toml")).unwrap();
+        assert!(text.contains("probe-size = "), "{text}");
+        let text: String = text
+            .lines()
+            .filter(|l| !l.starts_with("probe-size = "))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        std::fs::write(old.join("config.toml"), text).unwrap();
+        let older = differs_by_seed_only(&a, &old).unwrap();
         let missing = differs_by_seed_only(&a, &root.join("none"))
             .unwrap_err()
             .to_string();
         let _ = std::fs::remove_dir_all(&root);
         // b: the seed alone; c: the seed and k; d: the same seed (not a spread).
         assert_eq!(r, (true, false, false));
+        assert!(older);
         assert!(missing.contains("config.toml"), "{missing}");
     }
 
