@@ -183,7 +183,7 @@ pub fn default_variants() -> Vec<String> {
 }
 
 /// Errors of a run against the reference (NaN where a quantity is missing).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Errors {
     /// Centreline v_x: rms difference over rms of the reference.
     pub vx_rms: f64,
@@ -197,6 +197,8 @@ pub struct Errors {
     pub theta_max: f64,
     /// Probes counted for θ.
     pub oriented: usize,
+    /// |Δθ| (degrees, mod 180) at each probe, NaN where the reference is not oriented.
+    pub theta: Vec<f64>,
     /// Z̄ field: rms of (Z̄ − Z̄_ref)/Z̄_ref over the binned cells both runs filled (NaN
     /// for a model without entanglements, which writes Z̄ = 0).
     pub z_rms: f64,
@@ -209,13 +211,24 @@ impl Errors {
     }
 
     /// The score with each tolerance raised to the seed-to-seed spread `floor` of the
-    /// reference where that is larger (issue 7: never tighter than that spread).
+    /// reference where that is larger (issue 7: never tighter than that spread). The θ
+    /// tolerance is raised probe by probe: at each probe to the spread's |Δθ| there.
     pub fn score_with(&self, floor: Option<&Errors>) -> f64 {
         let f = |tol: f64, n: Option<f64>| n.filter(|x| x.is_finite()).map_or(tol, |x| tol.max(x));
+        let theta = match floor {
+            Some(fl) if fl.theta.len() == self.theta.len() && !self.theta.is_empty() => self
+                .theta
+                .iter()
+                .zip(&fl.theta)
+                .filter(|(t, _)| t.is_finite())
+                .map(|(t, n)| t / f(TOL_THETA, Some(*n)))
+                .fold(f64::NAN, f64::max),
+            _ => self.theta_max / f(TOL_THETA, floor.map(|e| e.theta_max)),
+        };
         [
             self.vx_rms / f(TOL_VX, floor.map(|e| e.vx_rms)),
             self.psd_rms / f(TOL_PSD, floor.map(|e| e.psd_rms)),
-            self.theta_max / f(TOL_THETA, floor.map(|e| e.theta_max)),
+            theta,
         ]
         .into_iter()
         .filter(|x| x.is_finite())
@@ -282,13 +295,15 @@ pub fn compare(reference: &Path, run: &Path) -> anyhow::Result<Errors> {
     let mut lambda_max = f64::NAN;
     let mut theta_max = f64::NAN;
     let mut oriented = 0;
+    let mut theta = vec![f64::NAN; pr.rows];
     for i in 0..pr.rows {
         if lam_r[i].is_finite() && lam_a[i].is_finite() {
             lambda_max = (lam_a[i] - lam_r[i]).abs().max(lambda_max.max(0.0));
         }
         if lam_r[i] - 1.0 / 3.0 > ORIENTED && th_r[i].is_finite() && th_a[i].is_finite() {
             oriented += 1;
-            theta_max = angle_diff(th_a[i], th_r[i]).max(theta_max.max(0.0));
+            theta[i] = angle_diff(th_a[i], th_r[i]);
+            theta_max = theta[i].max(theta_max.max(0.0));
         }
     }
     let (fr, fa) = (
@@ -336,6 +351,7 @@ pub fn compare(reference: &Path, run: &Path) -> anyhow::Result<Errors> {
         lambda_max,
         theta_max,
         oriented,
+        theta,
         z_rms,
     })
 }
@@ -546,7 +562,7 @@ pub fn csv(sweep: &Sweep) -> String {
         Some((a, b, e)) => {
             let _ = writeln!(
                 s,
-                "# seed-to-seed spread: {} against {}{}: vx_rms {:.4e}, psd_rms {:.4e}, theta_max {:.3}",
+                "# seed-to-seed spread: {} against {}{}: vx_rms {:.4e}, psd_rms {:.4e}, theta_max {:.3}, theta by probe [{}]",
                 b.display(),
                 a.display(),
                 if *a == sweep.reference {
@@ -556,7 +572,12 @@ pub fn csv(sweep: &Sweep) -> String {
                 },
                 e.vx_rms,
                 e.psd_rms,
-                e.theta_max
+                e.theta_max,
+                e.theta
+                    .iter()
+                    .map(|t| format!("{t:.1}"))
+                    .collect::<Vec<_>>()
+                    .join(" ")
             );
         }
         None => {
@@ -851,5 +872,19 @@ mod tests {
             ..Default::default()
         };
         assert!((e.score_with(Some(&floor)) - 0.5).abs() < 1e-12);
+        // θ probe by probe: the spread of 12° at the second probe does not loosen the
+        // first, whose 6° stay twice the 3° tolerance.
+        let e = Errors {
+            theta: vec![6.0, 10.0, f64::NAN],
+            theta_max: 10.0,
+            ..Default::default()
+        };
+        let floor = Errors {
+            theta: vec![1.0, 12.0, 30.0],
+            theta_max: 30.0,
+            ..Default::default()
+        };
+        assert!((e.score_with(Some(&floor)) - 2.0).abs() < 1e-12);
+        assert!((e.score() - 10.0 / 3.0).abs() < 1e-12);
     }
 }
