@@ -167,6 +167,32 @@ pub enum StepFailure {
     NotPositiveDefinite(Real),
 }
 
+impl StepFailure {
+    /// The model error of this failure at `particle` and `step` (`what`: the tensor).
+    pub fn error(
+        self,
+        model: ModelKind,
+        particle: usize,
+        step: u64,
+        what: &'static str,
+    ) -> MicroError {
+        match self {
+            StepFailure::NonFinite => MicroError::NonFinite {
+                model,
+                particle,
+                step,
+                what,
+            },
+            StepFailure::NotPositiveDefinite(value) => MicroError::NotPositiveDefinite {
+                model,
+                particle,
+                step,
+                value,
+            },
+        }
+    }
+}
+
 /// One particle's time step: its mode tensors `a` under velocity gradient `kappa` over
 /// `dt` (Strang splitting, see the module docs); returns its stress Σ G_k (A_k − I).
 pub fn step_tensors(
@@ -231,20 +257,8 @@ impl MicroModel for ConformationModel {
                         what: "κ",
                     });
                 }
-                *s = step_tensors(law, a, k, dt).map_err(|f| match f {
-                    StepFailure::NonFinite => MicroError::NonFinite {
-                        model: kind,
-                        particle,
-                        step: ctx.step,
-                        what: "conformation tensor",
-                    },
-                    StepFailure::NotPositiveDefinite(value) => MicroError::NotPositiveDefinite {
-                        model: kind,
-                        particle,
-                        step: ctx.step,
-                        value,
-                    },
-                })?;
+                *s = step_tensors(law, a, k, dt)
+                    .map_err(|f| f.error(kind, particle, ctx.step, "conformation tensor"))?;
                 Ok(())
             })
     }

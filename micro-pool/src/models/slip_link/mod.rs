@@ -120,7 +120,7 @@ use crate::math::{Mat3, Real, deformation_step};
 use crate::model::{
     MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, check_shapes,
 };
-use crate::models::conformation::{Law, StepFailure, step_tensors};
+use crate::models::conformation::{Law, step_tensors};
 use crate::rng::{DOMAIN_INIT, DOMAIN_STEP, stream};
 use doi_takimoto::{Consts, Ensemble};
 use protocol::{Diagnostics, ModelKind, NS_BINS};
@@ -813,24 +813,14 @@ impl MicroModel for SlipLink {
                 }
                 if let (false, Some(c)) = (site.a.is_empty(), coarse_law) {
                     if wi <= c.wi_up {
-                        *s = step_tensors(&c.law, &mut site.a, kap, ctx.dt).map_err(
-                            |f| match f {
-                                StepFailure::NonFinite => MicroError::NonFinite {
-                                    model: ModelKind::SlipLink,
-                                    particle,
-                                    step: ctx.step,
-                                    what: "coarse (Rolie-Poly) conformation tensor",
-                                },
-                                StepFailure::NotPositiveDefinite(value) => {
-                                    MicroError::NotPositiveDefinite {
-                                        model: ModelKind::SlipLink,
-                                        particle,
-                                        step: ctx.step,
-                                        value,
-                                    }
-                                }
-                            },
-                        )?;
+                        *s = step_tensors(&c.law, &mut site.a, kap, ctx.dt).map_err(|f| {
+                            f.error(
+                                ModelKind::SlipLink,
+                                particle,
+                                ctx.step,
+                                "coarse (Rolie-Poly) conformation tensor",
+                            )
+                        })?;
                         return Ok(());
                     }
                     // Upgrade: the chains take the stand-in's stress, then this step.
