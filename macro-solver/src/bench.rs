@@ -57,7 +57,13 @@ output-interval = 1.0
     Config::from_str(&text, "bench scene").expect("bench scene is valid")
 }
 
-fn time_steps(cfg: &Config, steps: u64, repeats: usize) -> anyhow::Result<(f64, usize, usize)> {
+/// Median step time, fluid and wall particles, and the builds of the candidate lists
+/// over the timed steps.
+fn time_steps(
+    cfg: &Config,
+    steps: u64,
+    repeats: usize,
+) -> anyhow::Result<(f64, usize, usize, u64)> {
     let geom = geometry(cfg);
     let (nf, nw) = (geom.fluid.len(), geom.wall.len());
     let mut coupling = InProcess::new(&cfg.raw.model, nf, cfg.raw.seed)?;
@@ -66,6 +72,7 @@ fn time_steps(cfg: &Config, steps: u64, repeats: usize) -> anyhow::Result<(f64, 
     for _ in 0..20 {
         solver.step(&mut coupling)?;
     }
+    let builds = solver.neighbour_list_builds();
     let mut times = Vec::new();
     for _ in 0..repeats {
         let t = Instant::now();
@@ -75,7 +82,8 @@ fn time_steps(cfg: &Config, steps: u64, repeats: usize) -> anyhow::Result<(f64, 
         times.push(t.elapsed().as_secs_f64() / steps as f64);
     }
     times.sort_by(f64::total_cmp);
-    Ok((times[times.len() / 2], nf, nw))
+    let builds = solver.neighbour_list_builds() - builds;
+    Ok((times[times.len() / 2], nf, nw, builds))
 }
 
 /// Run a benchmark.
@@ -85,11 +93,12 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
         BenchCommand::Sph { steps, repeats } => {
             let all = rayon::current_num_threads();
             println!(
-                "SPH step time, straight channel 59 b × 56 b, median of {repeats} × {steps} steps"
+                "SPH step time, straight channel 59 b × 56 b, median of {repeats} × {steps} steps \
+                 (list builds: neighbour candidate lists built over all of them)"
             );
             println!(
-                "{:<11} {:>7} {:>6} {:>8} {:>12} {:>16}",
-                "model", "fluid", "wall", "threads", "ms/step", "M particle-steps/s"
+                "{:<11} {:>7} {:>6} {:>8} {:>12} {:>18} {:>12}",
+                "model", "fluid", "wall", "threads", "ms/step", "M particle-steps/s", "list builds"
             );
             for model in ["newtonian", "oldroyd-b"] {
                 let cfg = channel_scene(model);
@@ -97,9 +106,9 @@ pub fn run(cmd: BenchCommand) -> anyhow::Result<()> {
                     let pool = rayon::ThreadPoolBuilder::new()
                         .num_threads(threads)
                         .build()?;
-                    let (t, nf, nw) = pool.install(|| time_steps(&cfg, steps, repeats))?;
+                    let (t, nf, nw, builds) = pool.install(|| time_steps(&cfg, steps, repeats))?;
                     println!(
-                        "{model:<11} {nf:>7} {nw:>6} {threads:>8} {:>12.3} {:>16.3}",
+                        "{model:<11} {nf:>7} {nw:>6} {threads:>8} {:>12.3} {:>18.3} {builds:>12}",
                         t * 1e3,
                         nf as f64 / t / 1e6
                     );

@@ -297,6 +297,12 @@ impl Solver {
         self.vol[i]
     }
 
+    /// How many times the neighbour candidate lists (of the fluid particles and of the
+    /// mirror points) were built since the solver was made.
+    pub fn neighbour_list_builds(&self) -> u64 {
+        self.nb.builds() + self.nb_mirror.builds()
+    }
+
     /// Advance one step, taking σ(p) from `coupling`.
     ///
     /// Passes over the neighbour pairs: the search (which also sums the density and the
@@ -312,11 +318,11 @@ impl Solver {
 
         // Neighbours of fluid particles (fluid + wall) and of mirror points (fluid only).
         self.all_x[..nf].copy_from_slice(&self.x);
-        let cells = CellList::new(&self.all_x, lx, self.geom.y_range, self.kernel.support());
+        let yr = self.geom.y_range;
         self.nb
-            .search(&cells, &self.all_x, nf + nw, &self.x, &self.kernel);
+            .search(&self.all_x, nf + nw, &self.x, &self.kernel, lx, yr);
         self.nb_mirror
-            .search(&cells, &self.all_x, nf, &self.geom.mirror, &self.kernel);
+            .search(&self.all_x, nf, &self.geom.mirror, &self.kernel, lx, yr);
 
         // Summation density, EOS, volumes.
         let mass = self.mass;

@@ -26,7 +26,7 @@ pub fn shift(a: Real, h: Real, speed: Real, dt: Real, minus_grad_c: Vec2, spacin
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sph::cells::{CellList, Neighbours};
+    use crate::sph::cells::Neighbours;
     use crate::sph::kernel::Wendland;
     use crate::sph::msph::Msph;
     use crate::sph::xu_shifting;
@@ -47,10 +47,9 @@ mod tests {
             .unwrap();
         let disp = Vec2::new(0.2, -0.1);
         pts[centre] += disp;
-        let cells = CellList::new(&pts, 12.0, (-6.0, 6.0), kernel.support());
         let mut nb = Neighbours::default();
         let q = vec![pts[centre]];
-        nb.search(&cells, &pts, pts.len(), &q, &kernel);
+        nb.search(&pts, pts.len(), &q, &kernel, 12.0, (-6.0, 6.0));
         let mass = 1.0
             / (-4..=4)
                 .flat_map(|i| (-4..=4).map(move |j| (i, j)))

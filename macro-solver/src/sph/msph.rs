@@ -156,7 +156,6 @@ impl Msph {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sph::cells::CellList;
     use crate::sph::kernel::Wendland;
 
     /// A linear field is reproduced exactly, also next to a cut support (one-sided).
@@ -176,10 +175,9 @@ mod tests {
             }
         }
         let kernel = Wendland::new(1.3);
-        let cells = CellList::new(&pts, 12.0, (0.0, 8.0), kernel.support());
         let queries = vec![Vec2::new(0.2, 0.3), Vec2::new(1.0, 4.0)];
         let mut nb = Neighbours::default();
-        nb.search(&cells, &pts, pts.len(), &queries, &kernel);
+        nb.search(&pts, pts.len(), &queries, &kernel, 12.0, (0.0, 8.0));
         let vol = vec![1.0; pts.len()];
         let mut m = Msph::default();
         assert_eq!(m.build(&nb, &vol), 0);
