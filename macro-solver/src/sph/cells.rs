@@ -167,8 +167,8 @@ impl Neighbours {
     /// the largest displacement of the points since their build plus that of the queries
     /// reaches the skin, so every pair within the support is in them. Each query's
     /// neighbours come in ascending index order, which does not depend on when the lists
-    /// were built: the table (and all sums over it) is the same bit for bit as from a
-    /// fresh cell search, after a restart too.
+    /// were built: the table (and all sums over it) is the same bit for bit as with lists
+    /// built at this step, after a restart too.
     pub fn search(
         &mut self,
         points: &[Vec2],
