@@ -118,6 +118,20 @@ pub struct PairSums {
     pub rmin: Real,
 }
 
+impl PairSums {
+    /// Add neighbour at offset `d` (|d|² = `dd`, |d| = `r`) with kernel value `w`.
+    #[inline]
+    fn add(&mut self, d: Vec2, dd: Real, r: Real, w: Real) {
+        self.w += w;
+        if r > 0.0 {
+            self.r += r;
+            self.n += 1;
+            self.push -= d / (dd * r);
+            self.rmin = self.rmin.min(r);
+        }
+    }
+}
+
 /// Neighbour table of a set of query points: for each, the points within the kernel
 /// support, with their offset d = x_j − x_q, W and (dW/dr)/r.
 #[derive(Default)]
@@ -224,13 +238,7 @@ impl Neighbours {
                                 ds[k] = d;
                                 ws[k] = w;
                                 fws[k] = fw;
-                                acc.w += w;
-                                if r > 0.0 {
-                                    acc.r += r;
-                                    acc.n += 1;
-                                    acc.push -= d / (dd * r);
-                                    acc.rmin = acc.rmin.min(r);
-                                }
+                                acc.add(d, dd, r, w);
                                 k += 1;
                             }
                         }
@@ -404,13 +412,7 @@ mod tests {
                 let r = dd.sqrt();
                 let (w, fw) = kernel.w_and_dw_over_r(r);
                 out.push((j as u32, d, w, fw));
-                acc.w += w;
-                if r > 0.0 {
-                    acc.r += r;
-                    acc.n += 1;
-                    acc.push -= d / (dd * r);
-                    acc.rmin = acc.rmin.min(r);
-                }
+                acc.add(d, dd, r, w);
             }
         }
         (out, acc)
