@@ -230,16 +230,22 @@ impl Services {
     }
 }
 
-/// Row-major wire tensor from a matrix.
-pub fn to_wire(m: &crate::math::Mat3) -> protocol::Tensor3 {
-    protocol::Tensor3 {
-        m: std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)])),
-    }
+/// The wire form of a symmetric σ(p); `None` when σ_rc and σ_cr differ in any bit (the
+/// wire carries one of them, so the macro would see another tensor than the model made).
+pub fn to_wire(m: &crate::math::Mat3) -> Option<Stress> {
+    let sym = [(0, 1), (0, 2), (1, 2)]
+        .iter()
+        .all(|&(r, c)| m[(r, c)].to_bits() == m[(c, r)].to_bits());
+    sym.then(|| Stress {
+        diag: [m[(0, 0)], m[(1, 1)], m[(2, 2)]],
+        off: [m[(0, 1)], m[(0, 2)], m[(1, 2)]],
+    })
 }
 
-/// Matrix from a row-major wire tensor.
-pub fn from_wire(t: &protocol::Tensor3) -> crate::math::Mat3 {
-    crate::math::Mat3::from_fn(|r, c| t.m[r][c])
+/// The symmetric matrix of a wire σ(p).
+pub fn from_wire(t: &Stress) -> crate::math::Mat3 {
+    let ([xx, yy, zz], [xy, xz, yz]) = (t.diag, t.off);
+    crate::math::Mat3::new(xx, xy, xz, xy, yy, yz, xz, yz, zz)
 }
 
 /// Whether every κ is planar: z row and column exactly +0.0 (bit for bit, so the 2×2
@@ -286,15 +292,20 @@ pub fn read_kappa(slice: &[KappaWord], dim: usize, first: usize, out: &mut [crat
     }
 }
 
-/// Write σ(p) row-major into a loaned slice of the same length.
-pub fn write_stress(out: &mut [std::mem::MaybeUninit<Stress>], sigma: &[crate::math::Mat3]) {
+/// Write σ(p) into a loaned slice of the same length. Err(i): σ(p) of the range's
+/// particle i is not symmetric (elements from i on are left uninitialised).
+pub fn write_stress(
+    out: &mut [std::mem::MaybeUninit<Stress>],
+    sigma: &[crate::math::Mat3],
+) -> Result<(), usize> {
     debug_assert_eq!(out.len(), sigma.len());
-    for (o, s) in out.iter_mut().zip(sigma) {
-        o.write(to_wire(s));
+    for (i, (o, s)) in out.iter_mut().zip(sigma).enumerate() {
+        o.write(to_wire(s).ok_or(i)?);
     }
+    Ok(())
 }
 
-/// Read a row-major σ(p) slice into matrices.
+/// Read a σ(p) slice into matrices.
 pub fn read_stress(slice: &[Stress], out: &mut [crate::math::Mat3]) {
     debug_assert_eq!(out.len(), slice.len());
     for (o, w) in out.iter_mut().zip(slice) {
@@ -380,16 +391,26 @@ mod tests {
     use crate::math::Mat3;
 
     #[test]
-    fn wire_tensors_are_row_major() {
-        // κ for simple shear v_x = γ̇ y: only ∂v_x/∂y ≠ 0, at row 0, column 1.
-        let mut k = Mat3::zeros();
-        k[(0, 1)] = 2.5;
-        let w = to_wire(&k);
-        assert_eq!(w.m[0][1], 2.5);
-        assert_eq!(w.m[1][0], 0.0);
-        assert_eq!(from_wire(&w), k);
-        let m = Mat3::from_fn(|r, c| (r * 3 + c) as f64 + 0.125);
-        assert_eq!(from_wire(&to_wire(&m)), m);
+    fn symmetric_stresses_travel_bit_for_bit_and_others_are_refused() {
+        let s = Mat3::new(1.5, 0.25, -0.125, 0.25, -2.0, 3.0e-17, -0.125, 3.0e-17, 0.5);
+        let w = to_wire(&s).unwrap();
+        assert_eq!((w.diag, w.off), ([1.5, -2.0, 0.5], [0.25, -0.125, 3.0e-17]));
+        assert_eq!(from_wire(&w), s);
+        for (r, c) in [(0, 1), (2, 0), (1, 2)] {
+            let mut a = s;
+            a[(r, c)] = f64::from_bits(a[(r, c)].to_bits() + 1);
+            assert!(to_wire(&a).is_none(), "({r}, {c})");
+        }
+        let mut out = vec![std::mem::MaybeUninit::uninit(); 3];
+        let mut bad = [s; 3];
+        bad[2][(1, 0)] = 0.0;
+        assert_eq!(write_stress(&mut out, &bad), Err(2));
+        assert_eq!(write_stress(&mut out, &[s; 3]), Ok(()));
+        // SAFETY: the last call initialised every element.
+        let back: Vec<Stress> = out.iter().map(|o| unsafe { o.assume_init() }).collect();
+        let mut m = [Mat3::zeros(); 3];
+        read_stress(&back, &mut m);
+        assert_eq!(m, [s; 3]);
     }
 
     #[test]

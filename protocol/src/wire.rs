@@ -11,25 +11,29 @@ use iceoryx2::prelude::ZeroCopySend;
 /// Version of this wire protocol; a worker of another version is refused at registration.
 /// Version 2: state places on Assign and Checkpoint (restore, resize, swap through files),
 /// checksums on acknowledgements, the command service. Version 3: `Diagnostics.coarse`.
-pub const PROTOCOL_VERSION: u32 = 3;
-
-/// A 3×3 tensor, row-major: `m[r][c]`. For κ, `m[0][1]` = ∂v_x/∂y (κ_αβ = ∂v_α/∂x_β);
-/// a 2D flow has a zero z row and column.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("mss::Tensor3/1")]
-#[repr(C)]
-pub struct Tensor3 {
-    /// Rows.
-    pub m: [[f64; 3]; 3],
-}
+/// Version 4: σ(p) as the six components of a symmetric tensor ([`SymTensor3`]).
+pub const PROTOCOL_VERSION: u32 = 4;
 
 /// One number of the κ slice. κ travels as a flat slice holding, for every fluid
 /// particle in index order, its `dim × dim` gradient row-major (`dim` in the header:
 /// 2 for a planar flow, whose z row and column are zero, else 3). So for particle i,
 /// `slice[i·dim² + r·dim + c]` = κ_rc = ∂v_r/∂x_c, and `[i·dim² + 1]` = ∂v_x/∂y.
 pub type KappaWord = f64;
-/// σ(p) of one fluid particle, σe units, relative to equilibrium, 3×3 row-major.
-pub type Stress = Tensor3;
+/// σ(p) of one fluid particle, σe units, relative to equilibrium: the six components of
+/// the symmetric tensor (every model's σ(p) is symmetric bit for bit; a worker refuses
+/// to send one that is not), 48 bytes instead of 72.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("mss::SymTensor3/1")]
+#[repr(C)]
+pub struct SymTensor3 {
+    /// xx, yy, zz.
+    pub diag: [f64; 3],
+    /// xy, xz, yz.
+    pub off: [f64; 3],
+}
+
+/// σ(p) of one fluid particle on the wire.
+pub type Stress = SymTensor3;
 
 /// The header of every κ, σ(p) and diagnostics sample.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -482,7 +486,7 @@ mod tests {
 
     #[test]
     fn layouts_are_stable() {
-        assert_eq!(std::mem::size_of::<Tensor3>(), 72);
+        assert_eq!(std::mem::size_of::<SymTensor3>(), 48);
         assert_eq!(std::mem::size_of::<StepHeader>(), 80);
         assert_eq!(
             std::mem::align_of::<ControlMsg>(),

@@ -432,7 +432,7 @@ fn rogue_worker(run_dir: std::path::PathBuf, how: Rogue) {
     }
     let mut out = sigma.loan_slice_uninit(len).unwrap();
     *out.user_header_mut() = h;
-    out.write_from_fn(|_| Tensor3::default()).send().unwrap();
+    out.write_from_fn(|_| Stress::default()).send().unwrap();
     wake.notify().unwrap();
     // Stay until the macro says goodbye.
     loop {

@@ -603,7 +603,14 @@ impl Worker {
                 dim: 3,
                 ..h
             };
-            ipc::write_stress(out.payload_mut(), &a.sigma);
+            if let Err(i) = ipc::write_stress(out.payload_mut(), &a.sigma) {
+                return Err(WorkerError::Protocol(format!(
+                    "σ(p) of particle {} at step {} is not symmetric bit for bit ({} model): the wire carries symmetric tensors",
+                    a.first + i,
+                    h.step,
+                    a.model.kind()
+                )));
+            }
             // SAFETY: write_stress initialised every element of the loaned slice.
             let out = unsafe { out.assume_init() };
             out.send().map_err(iox("send σ"))?;
