@@ -189,26 +189,30 @@ pub struct StepTiming {
     /// Wall time of the macro work that ran while the micro side computed
     /// ([`Coupling::step_overlapped`]); zero for a plain step.
     pub overlapped: Duration,
+    /// This thread's time writing κ, sending it and waking the workers, which ran beside
+    /// the overlapped work (the workers compute from its end).
+    pub send: Duration,
+    /// From the start of the exchange until both the send and the overlapped work were
+    /// done; the wait for σ(p) starts there.
+    pub beside: Duration,
     /// The slowest worker's time in its model.
     pub max_compute: Duration,
 }
 
 impl StepTiming {
     /// The macro's time in the exchange outside its own overlapped work: the part of the
-    /// κ send that the overlapped work did not cover, the wait for σ(p) and its copy.
+    /// send that the overlapped work did not cover, plus the wait for σ(p) and its copy.
     pub fn exchange(&self) -> Duration {
         self.round_trip.saturating_sub(self.overlapped)
     }
 
-    /// What the exchange adds to the step: the round trip less the longer of the two
-    /// things that run side by side in it, the macro's overlapped work and the slowest
-    /// worker's compute (which the in-process model would do too). With the send before
-    /// the overlapped work this is exchange − (compute − overlapped) when the compute is
-    /// longer and the exchange otherwise (stop 11's definition); with the send beside it,
-    /// the send counts where it delays the workers' compute, and only there.
+    /// What the exchange costs the step: [`Self::exchange`] less the slowest worker's
+    /// compute that ran after the overlapped work was done (the workers start computing
+    /// when the send has woken them; that compute the in-process model would do too).
     pub fn coupling(&self) -> Duration {
-        self.round_trip
-            .saturating_sub(self.overlapped.max(self.max_compute))
+        let hidden = self.beside.saturating_sub(self.send);
+        let unhidden = self.max_compute.saturating_sub(hidden);
+        self.exchange().saturating_sub(unhidden)
     }
 }
 
@@ -1094,19 +1098,26 @@ impl Coupling for IceoryxPool {
         // With one thread in the pool the work runs after the send, as before. Either way
         // the numbers are those of `overlap(); step(..)`: the work needs no σ(p).
         let mut overlapped = Duration::ZERO;
-        rayon::in_place_scope(|s| {
+        let mut send = Duration::ZERO;
+        let sent = rayon::in_place_scope(|s| {
             let overlapped = &mut overlapped;
             s.spawn(move |_| {
                 let t = Instant::now();
                 overlap();
                 *overlapped = t.elapsed();
             });
-            self.send_kappa(ctx, kappa, n)
-        })?;
+            let sent = self.send_kappa(ctx, kappa, n);
+            send = t0.elapsed();
+            sent
+        });
+        let beside = t0.elapsed();
+        sent?;
         let max_compute = self.collect_sigma(ctx.step, sigma)?;
         self.timing = StepTiming {
             round_trip: t0.elapsed(),
             overlapped,
+            send,
+            beside,
             max_compute,
         };
         Ok(())
@@ -1241,26 +1252,39 @@ mod tests {
     use super::*;
 
     #[test]
-    fn coupling_is_the_round_trip_beyond_the_longer_of_overlapped_work_and_compute() {
+    fn coupling_counts_the_send_only_where_the_overlapped_work_did_not_cover_it() {
         let us = Duration::from_micros;
-        // Send 30 µs, then the overlapped work 100 while the worker computes 150, wake-up
-        // 20, copy 10: round trip 210, of it 30 + 20 + 10 coupling.
+        // One thread: send 30, then the overlapped work 100, wait 80 (the worker computed
+        // 150 from the end of the send), copy 10. Exchange = 30 + 90; of the worker's 150,
+        // 100 ran beside the overlapped work, 50 after: coupling = 120 − 50 = 70.
         let serial = StepTiming {
-            round_trip: us(210),
+            round_trip: us(220),
             overlapped: us(100),
+            send: us(30),
+            beside: us(130),
             max_compute: us(150),
         };
-        assert_eq!(serial.exchange(), us(110));
-        assert_eq!(serial.coupling(), us(60));
-        // The same with the send beside an overlapped work of 200 that covers it and the
-        // compute: what is left is the wait after it and the copy.
-        let covered = StepTiming {
-            round_trip: us(225),
-            overlapped: us(200),
+        assert_eq!(serial.exchange(), us(120));
+        assert_eq!(serial.coupling(), us(70));
+        // Two threads: the overlapped work (100) ran beside the send (30) and ended at 105;
+        // the worker's 150 from 30 on: 75 hidden, 75 after; the wait ends at 190 with 10
+        // of copy → round trip 200, exchange 100, coupling 25 (the 5 µs the send delayed
+        // the overlapped work, the wake-up and the copy).
+        let beside = StepTiming {
+            round_trip: us(200),
+            overlapped: us(100),
+            send: us(30),
+            beside: us(105),
             max_compute: us(150),
         };
-        assert_eq!(covered.coupling(), us(25));
-        assert_eq!(covered.coupling(), covered.exchange());
+        assert_eq!(beside.exchange(), us(100));
+        assert_eq!(beside.coupling(), us(25));
+        // Workers faster than the overlapped work: the whole exchange is coupling.
+        let fast = StepTiming {
+            max_compute: us(20),
+            ..beside
+        };
+        assert_eq!(fast.coupling(), us(100));
     }
 
     #[test]
