@@ -273,11 +273,10 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
 }
 
 /// The Oldroyd-B channel of the SPH benchmark (3304 fluid particles), coupled through
-/// the pool. The solver computes the viscous Laplacian while it sends κ and the workers
-/// run (`Coupling::step_overlapped`), then waits: `exchange` is the macro's time in the
+/// the pool. The solver sends κ, computes the viscous Laplacian while the workers run
+/// (`Coupling::step_overlapped`), then waits: `exchange` is the macro's time in the
 /// exchange outside that overlapped work, SPH = step − exchange, and coupling = exchange
-/// − the part of the slowest worker's compute that ran after the overlapped work was done
-/// (`StepTiming::coupling`).
+/// − the part of the slowest worker's compute that the overlapped work did not hide.
 /// The same scene with the model in-process (`--workers 0` in the list) gives the step
 /// without any exchange, for comparison.
 fn channel(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
@@ -344,7 +343,8 @@ fn channel(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
             solver.step(&mut pool)?;
             let total = t0.elapsed();
             let t = pool.last_timing();
-            let exchange = t.exchange();
+            let exchange = t.round_trip.saturating_sub(t.overlapped);
+            let unhidden = t.max_compute.saturating_sub(t.overlapped);
             let us = |d: Duration| d.as_secs_f64() * 1e6;
             for (v, x) in f.iter_mut().zip([
                 us(total),
@@ -352,7 +352,7 @@ fn channel(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
                 us(exchange),
                 us(t.overlapped),
                 us(t.max_compute),
-                us(t.coupling()),
+                us(exchange.saturating_sub(unhidden)),
             ]) {
                 v.push(x);
             }

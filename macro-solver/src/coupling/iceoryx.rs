@@ -183,37 +183,13 @@ impl std::fmt::Display for WorkerInfo {
 /// Timing of the last step, as the coupling benchmark reads it.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct StepTiming {
-    /// From the start of the exchange to the last σ(p) copied in (the overlapped macro
-    /// work included).
+    /// From loaning κ to the last σ(p) copied in (the overlapped macro work included).
     pub round_trip: Duration,
-    /// Wall time of the macro work that ran while the micro side computed
+    /// The macro work run between sending κ and waiting for σ(p)
     /// ([`Coupling::step_overlapped`]); zero for a plain step.
     pub overlapped: Duration,
-    /// This thread's time writing κ, sending it and waking the workers, which ran beside
-    /// the overlapped work (the workers compute from its end).
-    pub send: Duration,
-    /// From the start of the exchange until both the send and the overlapped work were
-    /// done; the wait for σ(p) starts there.
-    pub beside: Duration,
     /// The slowest worker's time in its model.
     pub max_compute: Duration,
-}
-
-impl StepTiming {
-    /// The macro's time in the exchange outside its own overlapped work: the part of the
-    /// send that the overlapped work did not cover, plus the wait for σ(p) and its copy.
-    pub fn exchange(&self) -> Duration {
-        self.round_trip.saturating_sub(self.overlapped)
-    }
-
-    /// What the exchange costs the step: [`Self::exchange`] less the slowest worker's
-    /// compute that ran after the overlapped work was done (the workers start computing
-    /// when the send has woken them; that compute the in-process model would do too).
-    pub fn coupling(&self) -> Duration {
-        let hidden = self.beside.saturating_sub(self.send);
-        let unhidden = self.max_compute.saturating_sub(hidden);
-        self.exchange().saturating_sub(unhidden)
-    }
 }
 
 struct Slot {
@@ -1088,36 +1064,17 @@ impl Coupling for IceoryxPool {
         ctx: &StepCtx,
         kappa: &[Mat3],
         sigma: &mut [Mat3],
-        overlap: &mut (dyn FnMut() + Send),
+        overlap: &mut dyn FnMut(),
     ) -> Result<(), CouplingError> {
         let t0 = Instant::now();
-        let n = sigma.len();
-        // The overlapped macro work is handed to this thread's rayon pool first, so
-        // another core starts it while this thread writes κ, sends it and wakes the
-        // workers (tens of µs of copies and system calls); then this thread joins it.
-        // With one thread in the pool the work runs after the send, as before. Either way
-        // the numbers are those of `overlap(); step(..)`: the work needs no σ(p).
-        let mut overlapped = Duration::ZERO;
-        let mut send = Duration::ZERO;
-        let sent = rayon::in_place_scope(|s| {
-            let overlapped = &mut overlapped;
-            s.spawn(move |_| {
-                let t = Instant::now();
-                overlap();
-                *overlapped = t.elapsed();
-            });
-            let sent = self.send_kappa(ctx, kappa, n);
-            send = t0.elapsed();
-            sent
-        });
-        let beside = t0.elapsed();
-        sent?;
+        self.send_kappa(ctx, kappa, sigma.len())?;
+        let t1 = Instant::now();
+        overlap();
+        let overlapped = t1.elapsed();
         let max_compute = self.collect_sigma(ctx.step, sigma)?;
         self.timing = StepTiming {
             round_trip: t0.elapsed(),
             overlapped,
-            send,
-            beside,
             max_compute,
         };
         Ok(())
@@ -1250,42 +1207,6 @@ fn handle_wait(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn coupling_counts_the_send_only_where_the_overlapped_work_did_not_cover_it() {
-        let us = Duration::from_micros;
-        // One thread: send 30, then the overlapped work 100, wait 80 (the worker computed
-        // 150 from the end of the send), copy 10. Exchange = 30 + 90; of the worker's 150,
-        // 100 ran beside the overlapped work, 50 after: coupling = 120 − 50 = 70.
-        let serial = StepTiming {
-            round_trip: us(220),
-            overlapped: us(100),
-            send: us(30),
-            beside: us(130),
-            max_compute: us(150),
-        };
-        assert_eq!(serial.exchange(), us(120));
-        assert_eq!(serial.coupling(), us(70));
-        // Two threads: the overlapped work (100) ran beside the send (30) and ended at 105;
-        // the worker's 150 from 30 on: 75 hidden, 75 after; the wait ends at 190 with 10
-        // of copy → round trip 200, exchange 100, coupling 25 (the 5 µs the send delayed
-        // the overlapped work, the wake-up and the copy).
-        let beside = StepTiming {
-            round_trip: us(200),
-            overlapped: us(100),
-            send: us(30),
-            beside: us(105),
-            max_compute: us(150),
-        };
-        assert_eq!(beside.exchange(), us(100));
-        assert_eq!(beside.coupling(), us(25));
-        // Workers faster than the overlapped work: the whole exchange is coupling.
-        let fast = StepTiming {
-            max_compute: us(20),
-            ..beside
-        };
-        assert_eq!(fast.coupling(), us(100));
-    }
 
     #[test]
     fn ranges_are_contiguous_and_cover_all() {

@@ -58,7 +58,7 @@ impl Coupling for InProcess {
         ctx: &StepCtx,
         kappa: &[Mat3],
         sigma: &mut [Mat3],
-        overlap: &mut (dyn FnMut() + Send),
+        overlap: &mut dyn FnMut(),
     ) -> Result<(), CouplingError> {
         overlap();
         check_kappa(self.model.kind(), ctx.step, kappa)?;

@@ -74,16 +74,16 @@ pub trait Coupling {
     /// Advance every fluid particle's micro state over [t_n, t_n + Δt] under κ_n and
     /// write σ(p)_{n+1} (σe, relative to equilibrium), running `overlap` while the micro
     /// side computes: the macro work of the step that needs no σ(p) (the viscous
-    /// Laplacian). A transport that waits for other processes sends κ while `overlap`
-    /// starts on another thread of the pool, then waits, so the send and the workers'
-    /// wake-up and compute hide behind it; an in-process one runs it first. Either way the numbers are those of `overlap(); step(..)`. Slices
+    /// Laplacian). A transport that waits for other processes sends κ, runs `overlap`,
+    /// then waits, so the workers' wake-up and compute hide behind it; an in-process one
+    /// runs it first. Either way the numbers are those of `overlap(); step(..)`. Slices
     /// hold all fluid particles in index order.
     fn step_overlapped(
         &mut self,
         ctx: &StepCtx,
         kappa: &[Mat3],
         sigma: &mut [Mat3],
-        overlap: &mut (dyn FnMut() + Send),
+        overlap: &mut dyn FnMut(),
     ) -> Result<(), CouplingError>;
 
     /// [`Self::step_overlapped`] with nothing to overlap.

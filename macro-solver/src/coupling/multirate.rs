@@ -58,7 +58,7 @@ impl Coupling for MultiRate {
         ctx: &StepCtx,
         kappa: &[Mat3],
         sigma: &mut [Mat3],
-        overlap: &mut (dyn FnMut() + Send),
+        overlap: &mut dyn FnMut(),
     ) -> Result<(), CouplingError> {
         for (s, k) in self.sum.iter_mut().zip(kappa) {
             *s += k;
