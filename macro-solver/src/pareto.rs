@@ -11,14 +11,18 @@
 //! with wi-up = X) and `ref` (the config as it is). The error
 //! score of a variant is the worst of its errors over the tolerances of issue 7:
 //! max(vx_rms / 2 %, psd_rms / 5 %, θ / 3°), each tolerance raised to the seed-to-seed
-//! spread where that is larger (measured by two runs of the sweep whose configs differ by
-//! their seed alone, the reference and its `seed<N>` twin when there is one; the CSV names
-//! the pair); a score ≤ 1 meets them.
+//! spread where that is larger; a score ≤ 1 meets them. The spread is measured by the runs
+//! of the sweep whose configs differ by their seed alone: the reference and its seed twins
+//! (`seed<N>` variants or finished runs) when it has any, otherwise the first run that has
+//! twins and those twins. With two such runs it is their difference; with more it is the
+//! range, quantity by quantity (θ probe by probe): the largest difference between any two
+//! of them. The CSV names the runs and every pair's differences.
 
 use crate::config::Config;
 use crate::figures::Table;
-use crate::plot::{Series, chart};
+use crate::plot::{Layout, Series, chart_with};
 use crate::run::{Backend, RunOptions, run};
+use plotters::prelude::SeriesLabelPosition;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -396,9 +400,75 @@ pub struct Sweep {
     pub rows: Vec<Row>,
     /// The run every row is compared with.
     pub reference: PathBuf,
-    /// The two runs that differ by their seed alone, and their differences (the
-    /// seed-to-seed spread that raises the tolerances), when the sweep has such a pair.
-    pub spread: Option<(PathBuf, PathBuf, Errors)>,
+    /// The seed-to-seed spread that raises the tolerances, when the sweep has two or more
+    /// runs that differ by their seed alone.
+    pub spread: Option<Spread>,
+}
+
+/// The seed-to-seed spread of a sweep.
+#[derive(Debug, Clone)]
+pub struct Spread {
+    /// Runs whose configs differ by their seed alone: the reference first and its seed
+    /// twins when it has any, otherwise the first run with twins and its twins.
+    pub runs: Vec<PathBuf>,
+    /// Whether `runs` are the reference and its twins.
+    pub of_reference: bool,
+    /// The differences of every pair (i < j) of `runs`: (i, j, errors of j against i).
+    pub pairs: Vec<(usize, usize, Errors)>,
+    /// The range: quantity by quantity (θ probe by probe) the largest of the pairs'
+    /// differences (NaN where no pair has the quantity).
+    pub range: Errors,
+}
+
+impl Spread {
+    /// Measure the spread of `runs` (two or more run directories).
+    pub fn measure(runs: Vec<PathBuf>, of_reference: bool) -> anyhow::Result<Spread> {
+        let mut pairs = Vec::new();
+        for i in 0..runs.len() {
+            for j in i + 1..runs.len() {
+                pairs.push((i, j, compare(&runs[i], &runs[j])?));
+            }
+        }
+        let range = pairs
+            .iter()
+            .map(|p| p.2.clone())
+            .reduce(|a, b| a.largest(&b))
+            .unwrap_or_default();
+        Ok(Spread {
+            runs,
+            of_reference,
+            pairs,
+            range,
+        })
+    }
+}
+
+impl Errors {
+    /// Quantity by quantity (θ probe by probe) the larger of two sets of errors, a NaN
+    /// giving way to a number.
+    pub fn largest(&self, o: &Errors) -> Errors {
+        let theta = if self.theta.len() == o.theta.len() {
+            self.theta
+                .iter()
+                .zip(&o.theta)
+                .map(|(a, b)| a.max(*b))
+                .collect()
+        } else if self.theta.len() > o.theta.len() {
+            self.theta.clone()
+        } else {
+            o.theta.clone()
+        };
+        Errors {
+            vx_rms: self.vx_rms.max(o.vx_rms),
+            vx_max: self.vx_max.max(o.vx_max),
+            psd_rms: self.psd_rms.max(o.psd_rms),
+            lambda_max: self.lambda_max.max(o.lambda_max),
+            theta_max: self.theta_max.max(o.theta_max),
+            oriented: self.oriented.max(o.oriented),
+            theta,
+            z_rms: self.z_rms.max(o.z_rms),
+        }
+    }
 }
 
 /// Run the sweep: each variant of the config in `base_text` into `out/<name>-<label>`
@@ -477,33 +547,46 @@ pub fn sweep(
             .map(|d| d.1.clone())
             .ok_or_else(|| anyhow::anyhow!("no variants"))?,
     };
-    // The seed-to-seed spread: the errors between two runs whose configs differ by their
-    // seed alone (`seed2` beside `ref`, `k20-seed2` beside `k20`, or finished runs of
-    // --run). A pair with the reference in it is preferred (then it is the reference's
-    // spread); otherwise the first such pair of the sweep, named in the CSV.
+    // The seed-to-seed spread: the runs whose configs differ by their seed alone (`seed2`
+    // beside `ref`, `k20-seed2` beside `k20`, or finished runs of --run). The reference
+    // and its twins are preferred (then it is the reference's spread); otherwise the first
+    // run with twins and its twins, named in the CSV.
     let dirs: Vec<PathBuf> = std::iter::once(refdir.clone())
         .chain(done.iter().map(|d| d.1.clone()).filter(|d| *d != refdir))
         .collect();
-    let mut spread = None;
-    'pairs: for (i, a) in dirs.iter().enumerate() {
+    let mut family = Vec::new();
+    for (i, a) in dirs.iter().enumerate() {
+        let mut twins = Vec::new();
         for b in &dirs[i + 1..] {
-            if differs_by_seed_only(a, b)? {
-                spread = Some((a.clone(), b.clone()));
-                break 'pairs;
+            if differs_by_seed_only(a, b)? && !twins.contains(b) {
+                twins.push(b.clone());
             }
         }
-    }
-    let floor = match &spread {
-        Some((a, b)) => {
-            eprintln!(
-                "pareto: {} and {} differ by their seed alone: their differences are the seed-to-seed spread",
-                a.display(),
-                b.display()
-            );
-            Some(compare(a, b)?)
+        if !twins.is_empty() {
+            family = std::iter::once(a.clone()).chain(twins).collect();
+            break;
         }
-        None => None,
+    }
+    let spread = if family.is_empty() {
+        None
+    } else {
+        let of_reference = family[0] == refdir;
+        eprintln!(
+            "pareto: {} differ by their seed alone: their range is the seed-to-seed spread{}",
+            family
+                .iter()
+                .map(|d| d.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", "),
+            if of_reference {
+                " (the reference's)"
+            } else {
+                ""
+            }
+        );
+        Some(Spread::measure(family, of_reference)?)
     };
+    let floor = spread.as_ref().map(|s| &s.range);
     let mut rows = Vec::new();
     for (v, dir, wall, cps) in done {
         let errors = compare(&refdir, &dir)?;
@@ -518,7 +601,7 @@ pub fn sweep(
         });
     }
     for r in rows.iter_mut() {
-        r.score = r.errors.score_with(floor.as_ref());
+        r.score = r.errors.score_with(floor);
     }
     let pts: Vec<(f64, f64)> = rows.iter().map(|r| (r.wall, r.score)).collect();
     for (r, f) in rows.iter_mut().zip(front(&pts)) {
@@ -527,7 +610,7 @@ pub fn sweep(
     Ok(Sweep {
         rows,
         reference: refdir,
-        spread: spread.map(|(a, b)| (a, b, floor.unwrap_or_default())),
+        spread,
     })
 }
 
@@ -555,30 +638,45 @@ pub fn differs_by_seed_only(a: &Path, b: &Path) -> anyhow::Result<bool> {
 pub fn csv(sweep: &Sweep) -> String {
     let rows = &sweep.rows;
     let mut s = format!(
-        "# reference: {}\n# score = max(vx_rms/{TOL_VX}, psd_rms/{TOL_PSD}, theta_max/{TOL_THETA}), each tolerance raised to the seed-to-seed spread (two runs that differ by their seed alone) where that is larger; <= 1 meets issue 7's tolerances\n",
+        "# reference: {}\n# score = max(vx_rms/{TOL_VX}, psd_rms/{TOL_PSD}, theta_max/{TOL_THETA}), each tolerance raised to the seed-to-seed spread (the range of the runs that differ by their seed alone: the largest difference of any two, theta probe by probe) where that is larger; <= 1 meets issue 7's tolerances\n",
         sweep.reference.display()
     );
+    let probes = |e: &Errors| {
+        e.theta
+            .iter()
+            .map(|t| format!("{t:.1}"))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
     match &sweep.spread {
-        Some((a, b, e)) => {
+        Some(sp) => {
+            let e = &sp.range;
             let _ = writeln!(
                 s,
-                "# seed-to-seed spread: {} against {}{}: vx_rms {:.4e}, psd_rms {:.4e}, theta_max {:.3}, theta by probe [{}]",
-                b.display(),
-                a.display(),
-                if *a == sweep.reference {
+                "# seed-to-seed spread: the range of {} runs that differ by their seed alone{}: vx_rms {:.4e}, psd_rms {:.4e}, theta_max {:.3}, theta by probe [{}]",
+                sp.runs.len(),
+                if sp.of_reference {
                     " (the reference's)"
                 } else {
-                    " (not the reference's: a pair of other runs)"
+                    " (not the reference's: other runs)"
                 },
                 e.vx_rms,
                 e.psd_rms,
                 e.theta_max,
-                e.theta
-                    .iter()
-                    .map(|t| format!("{t:.1}"))
-                    .collect::<Vec<_>>()
-                    .join(" ")
+                probes(e)
             );
+            for (i, j, e) in &sp.pairs {
+                let _ = writeln!(
+                    s,
+                    "#   {} against {}: vx_rms {:.4e}, psd_rms {:.4e}, theta_max {:.3}, theta by probe [{}]",
+                    sp.runs[*j].display(),
+                    sp.runs[*i].display(),
+                    e.vx_rms,
+                    e.psd_rms,
+                    e.theta_max,
+                    probes(e)
+                );
+            }
         }
         None => {
             s.push_str("# seed-to-seed spread: none (no two runs differ by their seed alone)\n")
@@ -608,20 +706,32 @@ pub fn csv(sweep: &Sweep) -> String {
 }
 
 /// `pareto.png`: score against wall time, one marker per variant, the front as a line.
+/// The score axis is linear from 0 (the reference sits there) when the other runs' scores
+/// lie within a factor of 10 of each other, the legend above them; log10 otherwise.
 pub fn png(rows: &[Row], path: &Path, title: &str) -> anyhow::Result<()> {
+    let scores: Vec<f64> = rows
+        .iter()
+        .map(|r| r.score)
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .collect();
+    let (lo, hi) = scores
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), s| (a.min(*s), b.max(*s)));
+    let log = scores.is_empty() || hi > 10.0 * lo;
+    let y = |s: f64| if log { s.max(1e-3) } else { s };
     let mut series: Vec<Series> = rows
         .iter()
         .map(|r| {
             Series::dots(
                 &format!("{} ({:.2})", r.label, r.score),
-                vec![(r.wall, r.score.max(1e-3))],
+                vec![(r.wall, y(r.score))],
             )
         })
         .collect();
     let mut f: Vec<(f64, f64)> = rows
         .iter()
         .filter(|r| r.front)
-        .map(|r| (r.wall, r.score.max(1e-3)))
+        .map(|r| (r.wall, y(r.score)))
         .collect();
     f.sort_by(|a, b| a.0.total_cmp(&b.0));
     series.push(Series::line("Pareto front", f));
@@ -635,14 +745,23 @@ pub fn png(rows: &[Row], path: &Path, title: &str) -> anyhow::Result<()> {
             (rows.iter().map(|r| r.wall).fold(0.0, f64::max), 1.0),
         ],
     ));
-    chart(
+    let layout = if log {
+        Layout::default()
+    } else {
+        // The runs in the lower 40 % of the height, the legend (a line per series) above.
+        let top = hi.max(1.0) * 1.05 * (1.0 + 0.06 * series.len() as f64).max(2.5);
+        Layout {
+            y_range: Some((0.0, top)),
+            legend: SeriesLabelPosition::UpperRight,
+        }
+    };
+    chart_with(
         path,
         title,
-        "wall time (s)",
-        "error score: max(vx/2 %, PSD/5 %, θ/3°)",
-        true,
-        true,
+        ("wall time (s)", "error score: max(vx/2 %, PSD/5 %, θ/3°)"),
+        (true, log),
         &series,
+        layout,
     )
 }
 
@@ -800,10 +919,59 @@ mod tests {
             score(&with, "other")
         );
         assert!(without.spread.is_none());
-        let (a, b, _) = with.spread.as_ref().unwrap();
-        assert_eq!((a, b), (&reference, &twin));
+        let sp = with.spread.as_ref().unwrap();
+        assert_eq!(sp.runs, vec![reference.clone(), twin.clone()]);
+        assert!(sp.of_reference);
+        assert_eq!(sp.pairs.len(), 1);
         assert!(
             text.contains("seed-to-seed spread") && text.contains("(the reference's)"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn the_spread_of_three_seeds_is_their_range() {
+        let root = std::env::temp_dir().join(format!("mss-pareto-range-{}", std::process::id()));
+        let reference = fake_run(&root, "ref", "k20", 0.0);
+        let twin = fake_run(&root, "twin", "k20-seed2", 0.03);
+        let third = fake_run(&root, "third", "k20-seed3", -0.01);
+        let other = fake_run(&root, "other", "k10", 0.035);
+        let base = std::fs::read_to_string(
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs/condition-ii-quick.toml"),
+        )
+        .unwrap();
+        let run = |extra: &[PathBuf]| sweep(&base, "quick", &[], None, None, extra, &root).unwrap();
+        let two = run(&[reference.clone(), twin.clone(), other.clone()]);
+        let three = run(&[
+            reference.clone(),
+            other.clone(),
+            twin.clone(),
+            third.clone(),
+        ]);
+        let text = csv(&three);
+        let _ = std::fs::remove_dir_all(&root);
+        let score =
+            |s: &Sweep, label: &str| s.rows.iter().find(|r| r.label == label).unwrap().score;
+        // Pairs: ref–twin 3 %, ref–third 1 %, twin–third 0.04/1.03 = 3.88 %: the range is
+        // the pair without the reference.
+        let sp = three.spread.as_ref().unwrap();
+        assert_eq!(
+            sp.runs,
+            vec![reference.clone(), twin.clone(), third.clone()]
+        );
+        assert_eq!(sp.pairs.len(), 3);
+        let range = 0.04 / 1.03;
+        assert!(
+            (sp.range.vx_rms - range).abs() < 1e-12,
+            "{}",
+            sp.range.vx_rms
+        );
+        assert!((score(&two, "other") - 0.035 / 0.03).abs() < 1e-9);
+        assert!((score(&three, "other") - 0.035 / range).abs() < 1e-9);
+        // The seeds' own scores stay ≤ 1 against their range.
+        assert!(score(&three, "twin") <= 1.0 && score(&three, "third") <= 1.0);
+        assert!(
+            text.contains("the range of 3 runs") && text.matches("#   ").count() == 3,
             "{text}"
         );
     }

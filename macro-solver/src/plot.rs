@@ -71,6 +71,23 @@ fn range(v: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
     }
 }
 
+/// Layout choices of [`chart_with`].
+pub struct Layout {
+    /// The y axis range (log10 of the values on a log axis) instead of the data's.
+    pub y_range: Option<(f64, f64)>,
+    /// Where the legend goes.
+    pub legend: SeriesLabelPosition,
+}
+
+impl Default for Layout {
+    fn default() -> Self {
+        Layout {
+            y_range: None,
+            legend: SeriesLabelPosition::MiddleRight,
+        }
+    }
+}
+
 /// Draws an x–y chart; with `log_x`/`log_y` the axis shows log10 of the value.
 pub fn chart(
     path: &Path,
@@ -81,6 +98,26 @@ pub fn chart(
     log_y: bool,
     series: &[Series],
 ) -> anyhow::Result<()> {
+    chart_with(
+        path,
+        title,
+        (x_label, y_label),
+        (log_x, log_y),
+        series,
+        Layout::default(),
+    )
+}
+
+/// [`chart`] with a [`Layout`]: `labels` and `log` are (x, y).
+pub fn chart_with(
+    path: &Path,
+    title: &str,
+    labels: (&str, &str),
+    log: (bool, bool),
+    series: &[Series],
+    layout: Layout,
+) -> anyhow::Result<()> {
+    let ((x_label, y_label), (log_x, log_y)) = (labels, log);
     register();
     let tx = |x: f64| if log_x { x.log10() } else { x };
     let ty = |y: f64| if log_y { y.log10() } else { y };
@@ -93,12 +130,14 @@ pub fn chart(
             .flat_map(|s| s.points.iter().filter(|p| ok(p)).map(|p| p.0)),
         log_x,
     );
-    let (y0, y1) = range(
-        series
-            .iter()
-            .flat_map(|s| s.points.iter().filter(|p| ok(p)).map(|p| p.1)),
-        log_y,
-    );
+    let (y0, y1) = layout.y_range.unwrap_or_else(|| {
+        range(
+            series
+                .iter()
+                .flat_map(|s| s.points.iter().filter(|p| ok(p)).map(|p| p.1)),
+            log_y,
+        )
+    });
     let root = BitMapBackend::new(path, (900, 640)).into_drawing_area();
     root.fill(&WHITE)?;
     let xl = if log_x {
@@ -144,6 +183,7 @@ pub fn chart(
         }
     }
     c.configure_series_labels()
+        .position(layout.legend)
         .background_style(WHITE.mix(0.8))
         .border_style(BLACK)
         .label_font(("sans-serif", 16))
