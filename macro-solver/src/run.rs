@@ -275,6 +275,26 @@ fn centreline_mean(solver: &Solver) -> (Real, Real) {
     }
 }
 
+/// `failed.vtu`: the fluid particles of a step that failed (positions, velocity, density,
+/// pressure, nearest-neighbour distance in spacings). Non-finite values are written as
+/// they are, so a blow-up shows which particles went first.
+fn write_failed_vtu(solver: &Solver, path: &Path) -> anyhow::Result<()> {
+    write_vtu(
+        path,
+        "mss: the fluid particles when the run stopped",
+        &solver.x,
+        vec![
+            Field::Vector(
+                "velocity",
+                solver.v.iter().map(|v| [v.x, v.y, 0.0]).collect(),
+            ),
+            Field::Scalar("density", solver.rho.clone()),
+            Field::Scalar("pressure", solver.p.clone()),
+            Field::Scalar("nearest_neighbour", solver.nearest_distances()),
+        ],
+    )
+}
+
 fn fields(solver: &Solver, d: &crate::analysis::Derived, micro: bool) -> Vec<Field> {
     let eta = solver.eta0_p;
     let c2 = solver.params.c2;
@@ -759,10 +779,18 @@ impl Run {
                 step,
             }) => return Err(Failure::Lost(format!("step {step}: {m}"))),
             Err(e) => {
-                let line = format!("stopped: {e}");
+                // The particles as they were when the step failed, for ParaView: where the
+                // clusters, strings or escaped particles are.
+                let path = self.out.join("failed.vtu");
+                let snapshot = match write_failed_vtu(&self.solver, &path) {
+                    Ok(()) => format!("; the particles at the failure: {}", path.display()),
+                    Err(w) => format!("; failed.vtu not written: {w:#}"),
+                };
+                let line = format!("stopped: {e}{snapshot}");
                 return Err(Failure::Fatal(
                     line,
-                    anyhow::Error::new(e).context(format!("run {} stopped", self.cfg.name())),
+                    anyhow::Error::new(e)
+                        .context(format!("run {} stopped{snapshot}", self.cfg.name())),
                 ));
             }
         };

@@ -61,7 +61,7 @@ pub enum SolverError {
     /// Two particles came closer than the bound: the particle distribution is collapsing
     /// into clusters or strings (the failure shifting prevents).
     #[error(
-        "step {step} (t = {time:.4} τe): fluid particle {particle} is {distance:.3} spacings from its nearest neighbour, below sph.min-distance = {bound}: the particles cluster (switch shifting on or raise sph.shifting)"
+        "step {step} (t = {time:.4} τe): fluid particle {particle} at ({x:.1}, {y:.1}) b is {distance:.3} spacings from its nearest neighbour, below sph.min-distance = {bound}: the particles cluster (switch shifting on or raise sph.shifting)"
     )]
     Clustering {
         /// Step.
@@ -70,6 +70,10 @@ pub enum SolverError {
         time: Real,
         /// Particle.
         particle: usize,
+        /// Its position, x (b).
+        x: Real,
+        /// Its position, y (b).
+        y: Real,
         /// Nearest-neighbour distance (spacings).
         distance: Real,
         /// The bound.
@@ -287,6 +291,15 @@ impl Solver {
         }
     }
 
+    /// Each fluid particle's distance to its nearest neighbour (spacings) at the last
+    /// neighbour search (∞ for a particle without neighbours, NaN before the first).
+    pub fn nearest_distances(&self) -> Vec<Real> {
+        let spacing = self.geom.spacing;
+        (0..self.x.len())
+            .map(|i| self.nb.sums.get(i).map_or(Real::NAN, |s| s.rmin / spacing))
+            .collect()
+    }
+
     /// Number of fluid particles.
     pub fn fluid_count(&self) -> usize {
         self.x.len()
@@ -352,6 +365,8 @@ impl Solver {
                 step,
                 time,
                 particle: closest,
+                x: self.x[closest].x,
+                y: self.x[closest].y,
                 distance: min_distance,
                 bound: prm.min_distance,
             });

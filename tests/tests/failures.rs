@@ -83,7 +83,11 @@ fn unstable_run_stops_with_a_clear_message() {
         "a failed run must not write a summary"
     );
     let log = std::fs::read_to_string(run_dir.join("run.log")).unwrap();
-    assert!(log.contains("stopped:"), "{log}");
+    assert!(
+        log.contains("stopped:") && log.contains("failed.vtu"),
+        "{log}"
+    );
+    assert!(run_dir.join("failed.vtu").exists());
 }
 
 /// The clustering detector stops a run whose particles come closer than
@@ -124,10 +128,17 @@ fn clustering_stops_the_run() {
     assert!(
         err.contains("the particles cluster")
             && err.contains("fluid particle ")
+            && err.contains(") b is ")
             && err.contains("step "),
         "{err}"
     );
     assert!(!run_dir.join("summary.json").exists());
+    // The particles at the failure, with each one's nearest-neighbour distance, for
+    // ParaView; the message says where they are.
+    let vtu = std::fs::read(run_dir.join("failed.vtu")).expect("failed.vtu");
+    let has = |name: &[u8]| vtu.windows(name.len()).any(|w| w == name);
+    assert!(has(b"nearest_neighbour") && has(b"velocity"));
+    assert!(err.contains("failed.vtu"), "{err}");
 }
 
 /// Run `text` as a scene through the real binary; returns (stderr, run directory).
@@ -248,6 +259,8 @@ fn classifier_maps_each_detector_to_its_class() {
         step: 8,
         time: 0.1,
         particle: 3,
+        x: 1.0,
+        y: -2.0,
         distance: 0.1,
         bound: 0.2,
     });
