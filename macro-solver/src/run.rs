@@ -283,104 +283,110 @@ fn write_failed_vtu(solver: &Solver, path: &Path) -> anyhow::Result<()> {
         path,
         "mss: the fluid particles when the run stopped",
         &solver.x,
-        vec![
-            Field::Vector(
-                "velocity",
-                solver.v.iter().map(|v| [v.x, v.y, 0.0]).collect(),
-            ),
-            Field::Scalar("density", solver.rho.clone()),
-            Field::Scalar("pressure", solver.p.clone()),
-            Field::Scalar("nearest_neighbour", solver.nearest_distances()),
-        ],
+        flow_fields(solver)
+            .into_iter()
+            .chain([Field::Scalar(
+                "nearest_neighbour",
+                solver.nearest_distances(),
+            )])
+            .collect(),
     )
 }
 
-fn fields(solver: &Solver, d: &crate::analysis::Derived, micro: bool) -> Vec<Field> {
-    let eta = solver.eta0_p;
-    let c2 = solver.params.c2;
-    let scale = if eta > 0.0 { (1.0 - c2) / eta } else { 0.0 };
-    vec![
+/// Velocity, pressure and density of the fluid particles.
+fn flow_fields(solver: &Solver) -> [Field; 3] {
+    [
         Field::Vector(
             "velocity",
             solver.v.iter().map(|v| [v.x, v.y, 0.0]).collect(),
         ),
         Field::Scalar("pressure", solver.p.clone()),
         Field::Scalar("density", solver.rho.clone()),
-        Field::Tensor(
-            "stress",
-            solver
-                .sigma
-                .iter()
-                .map(|s| [s[0], s[1], 0.0, s[1], s[2], 0.0, 0.0, 0.0, 0.0])
-                .collect(),
-        ),
-        Field::Tensor(
-            "polymer_stress",
-            solver
-                .sigma_p
-                .iter()
-                .map(|m| {
-                    let t = m.transpose() * scale;
-                    std::array::from_fn(|k| t.as_slice()[k])
-                })
-                .collect(),
-        ),
-        Field::Scalar(
-            "shear_rate",
-            solver
-                .kappa
-                .iter()
-                .map(|k| {
-                    let d = 0.5 * (k + k.transpose());
-                    (2.0 * d.component_mul(&d).sum()).sqrt()
-                })
-                .collect(),
-        ),
-        Field::Scalar("p_tot", d.f.iter().map(|f| f[3]).collect()),
-        Field::Scalar("wi_s", d.f.iter().map(|f| f[8]).collect()),
-        Field::Scalar("wi_e", d.f.iter().map(|f| f[9]).collect()),
-        Field::Scalar(
-            "psd",
-            solver
-                .sigma
-                .iter()
-                .map(|s| crate::analysis::principal(s).0)
-                .collect(),
-        ),
-        Field::Vector(
-            "psd_direction",
-            solver
-                .sigma
-                .iter()
-                .map(|s| {
-                    let a = crate::analysis::principal(s).1.to_radians();
-                    [a.cos(), a.sin(), 0.0]
-                })
-                .collect(),
-        ),
     ]
-    .into_iter()
-    .chain(
-        micro
-            .then(|| {
-                let orient: Vec<(Real, Real)> = d
-                    .f
+}
+
+fn fields(solver: &Solver, d: &crate::analysis::Derived, micro: bool) -> Vec<Field> {
+    let eta = solver.eta0_p;
+    let c2 = solver.params.c2;
+    let scale = if eta > 0.0 { (1.0 - c2) / eta } else { 0.0 };
+    flow_fields(solver)
+        .into_iter()
+        .chain([
+            Field::Tensor(
+                "stress",
+                solver
+                    .sigma
                     .iter()
-                    .map(|f| {
-                        crate::analysis::orientation(&[f[11], f[12], f[13], f[14], f[15], f[16]])
+                    .map(|s| [s[0], s[1], 0.0, s[1], s[2], 0.0, 0.0, 0.0, 0.0])
+                    .collect(),
+            ),
+            Field::Tensor(
+                "polymer_stress",
+                solver
+                    .sigma_p
+                    .iter()
+                    .map(|m| {
+                        let t = m.transpose() * scale;
+                        std::array::from_fn(|k| t.as_slice()[k])
                     })
-                    .collect();
-                [
-                    Field::Scalar("z_mean", d.f.iter().map(|f| f[10]).collect()),
-                    Field::Scalar("lambda_max", orient.iter().map(|o| o.0).collect()),
-                    Field::Scalar("theta", orient.iter().map(|o| o.1).collect()),
-                    Field::Scalar("coarse", d.f.iter().map(|f| f[17]).collect()),
-                ]
-            })
-            .into_iter()
-            .flatten(),
-    )
-    .collect()
+                    .collect(),
+            ),
+            Field::Scalar(
+                "shear_rate",
+                solver
+                    .kappa
+                    .iter()
+                    .map(|k| {
+                        let d = 0.5 * (k + k.transpose());
+                        (2.0 * d.component_mul(&d).sum()).sqrt()
+                    })
+                    .collect(),
+            ),
+            Field::Scalar("p_tot", d.f.iter().map(|f| f[3]).collect()),
+            Field::Scalar("wi_s", d.f.iter().map(|f| f[8]).collect()),
+            Field::Scalar("wi_e", d.f.iter().map(|f| f[9]).collect()),
+            Field::Scalar(
+                "psd",
+                solver
+                    .sigma
+                    .iter()
+                    .map(|s| crate::analysis::principal(s).0)
+                    .collect(),
+            ),
+            Field::Vector(
+                "psd_direction",
+                solver
+                    .sigma
+                    .iter()
+                    .map(|s| {
+                        let a = crate::analysis::principal(s).1.to_radians();
+                        [a.cos(), a.sin(), 0.0]
+                    })
+                    .collect(),
+            ),
+        ])
+        .chain(
+            micro
+                .then(|| {
+                    let orient: Vec<(Real, Real)> =
+                        d.f.iter()
+                            .map(|f| {
+                                crate::analysis::orientation(&[
+                                    f[11], f[12], f[13], f[14], f[15], f[16],
+                                ])
+                            })
+                            .collect();
+                    [
+                        Field::Scalar("z_mean", d.f.iter().map(|f| f[10]).collect()),
+                        Field::Scalar("lambda_max", orient.iter().map(|o| o.0).collect()),
+                        Field::Scalar("theta", orient.iter().map(|o| o.1).collect()),
+                        Field::Scalar("coarse", d.f.iter().map(|f| f[17]).collect()),
+                    ]
+                })
+                .into_iter()
+                .flatten(),
+        )
+        .collect()
 }
 
 /// One model epoch of a run.
