@@ -5,7 +5,9 @@
 //! shear profile across the particle index plus a small oscillating extension), so the
 //! figures do not depend on the SPH solver. Per step: round trip = loan κ → last σ(p)
 //! copied in; worker compute = the slowest worker's time inside its model (measured in
-//! the worker, sent in the σ header); coupling = round trip − worker compute.
+//! the worker, sent in the σ header; for a model that reads κ from and writes σ(p) into
+//! the samples, `WireAdvance::advance_wire`, that includes those reads and writes);
+//! coupling = round trip − worker compute.
 
 use crate::coupling::{Coupling, CouplingError, IceoryxPool, InProcess, PoolOptions, WorkerSource};
 use micro_pool::math::{Mat3, Real};
@@ -62,6 +64,11 @@ pub struct Args {
     /// Print a hash of every σ(p) bit of every step (determinism checks) per configuration.
     #[arg(long)]
     pub checksum: bool,
+    /// Also measure the transport alone (Newtonian model, no compute to speak of) with 16
+    /// particles (the two wake-ups) and with `--particles` (the wake-ups and the data):
+    /// the part of the coupling that no model or solver change removes on this machine.
+    #[arg(long)]
+    pub floor: bool,
 }
 
 /// The synthetic κ of particle `i` of `n` at time `t`: shear γ̇(y) = 4 (1 − 2y) with
@@ -134,9 +141,9 @@ struct Figures {
 fn drive<C: Coupling>(
     c: &mut C,
     args: &Args,
+    n: usize,
     pool_timing: impl Fn(&C) -> Option<(Duration, Duration)>,
 ) -> Result<Figures, CouplingError> {
-    let n = args.particles;
     let mut kappa = vec![Mat3::zeros(); n];
     let mut sigma = vec![Mat3::zeros(); n];
     let (mut rt, mut comp, mut coup) = (Vec::new(), Vec::new(), Vec::new());
@@ -192,7 +199,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
     );
     if args.workers.contains(&0) {
         let mut inproc = InProcess::new(&params, n, args.seed)?;
-        let f0 = drive(&mut inproc, args, |_| None)?;
+        let f0 = drive(&mut inproc, args, n, |_| None)?;
         println!(
             "in-process micro step ({} threads): {:.1} µs",
             rayon::current_num_threads(),
@@ -244,7 +251,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         opts.workers = source;
         let mut pool = IceoryxPool::launch(&params, n, args.seed, opts)?;
         println!("# {}", pool.describe());
-        let f = drive(&mut pool, args, |p| {
+        let f = drive(&mut pool, args, n, |p| {
             let t = p.last_timing();
             Some((t.round_trip, t.max_compute))
         })?;
@@ -266,8 +273,49 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         "share = coupling / (SPH {:.0} µs [--sph-us] + worker compute + coupling); targets: coupling ≤ 100 µs per step, share ≤ 5 %",
         args.sph_us
     );
+    if args.floor && args.external_workers.is_none() {
+        floor(args, &base_dir)?;
+    }
     if args.channel_steps > 0 && args.external_workers.is_none() {
         channel(args, &base_dir)?;
+    }
+    Ok(())
+}
+
+/// The transport floor: the exchange with the Newtonian model (σ(p) = 2η0 D, a few ns per
+/// particle), once with 16 particles, where the round trip is the two cross-process
+/// wake-ups and the system calls, and once with `--particles`, which adds writing and
+/// reading κ and σ(p) through shared memory.
+fn floor(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
+    let params = bench_params("newtonian")?;
+    println!(
+        "transport floor (newtonian model, {} steps x {} repeats): round trip = wake-ups + data; medians",
+        args.steps,
+        args.repeats.max(1)
+    );
+    println!(
+        "{:>8} {:>10} {:>14} {:>17} {:>12}",
+        "workers", "particles", "round trip µs", "worker compute µs", "coupling µs"
+    );
+    for &count in args.workers.iter().filter(|w| **w > 0) {
+        for n in [16, args.particles] {
+            let mut opts = PoolOptions::spawn(count, base_dir.join(format!("floor-w{count}-{n}")));
+            opts.workers = WorkerSource::Spawn {
+                count,
+                exe: args.worker_exe.clone(),
+                threads: None,
+            };
+            let mut pool = IceoryxPool::launch(&params, n, args.seed, opts)?;
+            let f = drive(&mut pool, args, n, |p| {
+                let t = p.last_timing();
+                Some((t.round_trip, t.max_compute))
+            })?;
+            pool.shutdown()?;
+            println!(
+                "{count:>8} {n:>10} {:>14.1} {:>17.1} {:>12.1}",
+                f.round_trip, f.compute, f.coupling
+            );
+        }
     }
     Ok(())
 }
