@@ -405,46 +405,77 @@ impl Solver {
             .reduce(|| 0.0, Real::max);
         let (nb, vol, vel) = (&self.nb, &self.vol, &self.vel_all);
         self.msph.inv.resize(nf, None);
-        fallbacks += self
+        let point = |i: usize,
+                     inv: &mut Option<_>,
+                     kap: &mut Mat3,
+                     xs: &mut Vec2,
+                     sh: &mut Vec2,
+                     ln: &mut Real| {
+            let m = Msph::system(i, nb, vol);
+            *ln = morris::normalisation(m[(1, 1)] + m[(2, 2)]);
+            let rhs = Msph::gather(i, nb, vol, vel);
+            *inv = Msph::invert(&m);
+            let g = match *inv {
+                Some(mi) => [mi * rhs[0], mi * rhs[1]].map(|x| Vec2::new(x.y, x.z)),
+                None => {
+                    let r = Msph::fallback(i, nb, vol, vel, Some(&vel[i]));
+                    [r[0].1, r[1].1]
+                }
+            };
+            // Planar by construction: the z row and column are +0.0.
+            *kap = Mat3::new(g[0].x, g[0].y, 0.0, g[1].x, g[1].y, 0.0, 0.0, 0.0, 0.0);
+            let vi = Vec2::new(vel[i][0], vel[i][1]);
+            *xs = xsph::correction(prm.xsph, Vec2::new(rhs[0].x, rhs[1].x), m[(0, 0)], vi);
+            *sh = match prm.shifting_law {
+                ShiftingLaw::Xu => {
+                    xu_shifting::shift(prm.shifting, umax * prm.dt, spacing, &nb.sums[i])
+                }
+                ShiftingLaw::Fickian => fickian_shifting::shift(
+                    prm.shifting,
+                    prm.h,
+                    vi.norm(),
+                    prm.dt,
+                    Vec2::new(m[(1, 0)], m[(2, 0)]),
+                    spacing,
+                ),
+            };
+            usize::from(inv.is_none())
+        };
+        let fused = self
             .msph
             .inv
             .par_iter_mut()
             .zip(self.kappa.par_iter_mut())
             .zip(self.xsph_dv.par_iter_mut())
             .zip(self.shift.par_iter_mut())
-            .zip(self.lap_norm.par_iter_mut())
-            .enumerate()
-            .map(|(i, ((((inv, kap), xs), sh), ln))| {
-                let m = Msph::system(i, nb, vol);
-                *ln = morris::normalisation(m[(1, 1)] + m[(2, 2)]);
-                let rhs = Msph::gather(i, nb, vol, vel);
-                *inv = Msph::invert(&m);
-                let g = match *inv {
-                    Some(mi) => [mi * rhs[0], mi * rhs[1]].map(|x| Vec2::new(x.y, x.z)),
-                    None => {
-                        let r = Msph::fallback(i, nb, vol, vel, Some(&vel[i]));
-                        [r[0].1, r[1].1]
+            .zip(self.lap_norm.par_iter_mut());
+        // A shared-memory coupling lends its κ sample: κ goes into it here, as it is
+        // computed, instead of in a copy pass after this loop.
+        let wire = coupling
+            .kappa_wire()
+            .map_err(|cause| SolverError::Coupling { step, cause })?
+            .filter(|w| w.len() == 4 * nf);
+        let wired = wire.is_some();
+        fallbacks += match wire {
+            Some(w) => fused
+                .zip(w.par_chunks_mut(4))
+                .enumerate()
+                .map(|(i, (((((inv, kap), xs), sh), ln), w))| {
+                    let f = point(i, inv, kap, xs, sh, ln);
+                    for (o, x) in
+                        w.iter_mut()
+                            .zip([kap[(0, 0)], kap[(0, 1)], kap[(1, 0)], kap[(1, 1)]])
+                    {
+                        o.write(x);
                     }
-                };
-                *kap = Mat3::new(g[0].x, g[0].y, 0.0, g[1].x, g[1].y, 0.0, 0.0, 0.0, 0.0);
-                let vi = Vec2::new(vel[i][0], vel[i][1]);
-                *xs = xsph::correction(prm.xsph, Vec2::new(rhs[0].x, rhs[1].x), m[(0, 0)], vi);
-                *sh = match prm.shifting_law {
-                    ShiftingLaw::Xu => {
-                        xu_shifting::shift(prm.shifting, umax * prm.dt, spacing, &nb.sums[i])
-                    }
-                    ShiftingLaw::Fickian => fickian_shifting::shift(
-                        prm.shifting,
-                        prm.h,
-                        vi.norm(),
-                        prm.dt,
-                        Vec2::new(m[(1, 0)], m[(2, 0)]),
-                        spacing,
-                    ),
-                };
-                usize::from(inv.is_none())
-            })
-            .sum::<usize>();
+                    f
+                })
+                .sum::<usize>(),
+            None => fused
+                .enumerate()
+                .map(|(i, ((((inv, kap), xs), sh), ln))| point(i, inv, kap, xs, sh, ln))
+                .sum::<usize>(),
+        };
 
         // Micro stress under κ_n, then the total stress of eq 12.
         let ctx = StepCtx {
@@ -469,9 +500,16 @@ impl Solver {
                     .for_each(|(i, l)| *l = morris::laplacian(i, nb, vol, vel) * norm[i]);
             }
         };
-        coupling
-            .step_overlapped(&ctx, &self.kappa, &mut self.sigma_p, &mut laplacian)
-            .map_err(|cause| SolverError::Coupling { step, cause })?;
+        if wired {
+            // SAFETY: the loop above wrote the 4 words of each of the nf particles into the
+            // slice `kappa_wire` returned (its length was checked to be 4 nf).
+            unsafe {
+                coupling.step_overlapped_wired(&ctx, &self.kappa, &mut self.sigma_p, &mut laplacian)
+            }
+        } else {
+            coupling.step_overlapped(&ctx, &self.kappa, &mut self.sigma_p, &mut laplacian)
+        }
+        .map_err(|cause| SolverError::Coupling { step, cause })?;
         let scale = (1.0 - prm.c2) / self.eta0_p;
         let (sp, kap, pr) = (&self.sigma_p, &self.kappa, &self.p);
         self.sigma

@@ -277,18 +277,24 @@ pub fn write_kappa(
     }
 }
 
+/// κ of one particle from its `dim × dim` row-major block (zeros outside it).
+#[inline]
+pub fn kappa_from_words(w: &[KappaWord], dim: usize) -> crate::math::Mat3 {
+    crate::math::Mat3::from_fn(|r, c| {
+        if r < dim && c < dim {
+            w[r * dim + c]
+        } else {
+            0.0
+        }
+    })
+}
+
 /// Read κ of particles `first .. first + out.len()` from a κ slice of `dim × dim` blocks.
 pub fn read_kappa(slice: &[KappaWord], dim: usize, first: usize, out: &mut [crate::math::Mat3]) {
     let d2 = dim * dim;
     let src = &slice[first * d2..(first + out.len()) * d2];
     for (k, w) in out.iter_mut().zip(src.chunks_exact(d2)) {
-        *k = crate::math::Mat3::from_fn(|r, c| {
-            if r < dim && c < dim {
-                w[r * dim + c]
-            } else {
-                0.0
-            }
-        });
+        *k = kappa_from_words(w, dim);
     }
 }
 

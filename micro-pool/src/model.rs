@@ -1,8 +1,9 @@
 //! The `MicroModel` trait: one interface for every micro model and both transports.
 
 use crate::math::{Mat3, Real};
-use protocol::{Diagnostics, ModelKind};
+use protocol::{Diagnostics, KappaWord, ModelKind, Stress};
 use serde::{Deserialize, Serialize};
+use std::mem::MaybeUninit;
 
 /// What a model needs to know about the step it takes.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -120,6 +121,18 @@ pub enum MicroError {
         /// Which quantity.
         what: &'static str,
     },
+    /// σ(p) whose σ_rc and σ_cr differ in some bit: the wire carries symmetric tensors.
+    #[error(
+        "{model}: σ(p) of particle {particle} at step {step} is not symmetric bit for bit: the wire carries symmetric tensors"
+    )]
+    NotSymmetric {
+        /// Model name.
+        model: ModelKind,
+        /// Global particle index.
+        particle: usize,
+        /// Step.
+        step: u64,
+    },
     /// Input of the wrong shape.
     #[error("{0}")]
     Shape(String),
@@ -170,6 +183,13 @@ pub trait MicroModel: Send {
         sigma: &mut [Mat3],
     ) -> Result<(), MicroError>;
 
+    /// The model's path straight from and into the wire's shared-memory slices
+    /// ([`WireAdvance`]); `None` (the default): the worker converts through buffers of
+    /// its own.
+    fn wire(&mut self) -> Option<&mut dyn WireAdvance> {
+        None
+    }
+
     /// Zero-shear viscosity η0(p) in σe τe, as the macro scaling of SPEC §2 needs it.
     fn eta0(&self) -> Real;
 
@@ -191,6 +211,60 @@ pub trait MicroModel: Send {
 
     /// Import a state exported by this model (native) or a model-neutral one.
     fn import_state(&mut self, state: &ModelState) -> Result<(), MicroError>;
+}
+
+/// [`MicroModel::advance`] straight from and into the wire's shared-memory slices (a
+/// worker's received κ sample and loaned σ(p) sample). The point is the memory traffic:
+/// three passes over κ and σ(p) (copy in, model, copy out) become one, which reads κ and
+/// writes σ(p) as it computes.
+///
+/// # Safety
+/// On `Ok(())`, `advance_wire` has written every element of `sigma`: the worker then
+/// sends the sample as initialised.
+pub unsafe trait WireAdvance {
+    /// Advance as `advance` does, with `kappa` holding `count()` row-major `dim × dim`
+    /// blocks (dim 2 or 3, [`crate::ipc::kappa_from_words`]) and σ(p) written into
+    /// `sigma` (`count()` elements) in wire form. It must give the very bits `advance`
+    /// gives (the wire form of each σ(p), and the same state).
+    fn advance_wire(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[KappaWord],
+        dim: usize,
+        sigma: &mut [MaybeUninit<Stress>],
+    ) -> Result<(), MicroError>;
+}
+
+/// Checks that wire κ and σ(p) slices match the model's particle count.
+pub(crate) fn check_wire_shapes(
+    n: usize,
+    kappa: &[KappaWord],
+    dim: usize,
+    sigma: &[MaybeUninit<Stress>],
+) -> Result<(), MicroError> {
+    if !(dim == 2 || dim == 3) || kappa.len() != n * dim * dim || sigma.len() != n {
+        return Err(MicroError::Shape(format!(
+            "model holds {n} particles but got {} κ words of dimension {dim} and room for {} stresses",
+            kappa.len(),
+            sigma.len()
+        )));
+    }
+    Ok(())
+}
+
+/// The wire form of σ(p) of `particle`, or the error that it is not symmetric bit for bit
+/// (the wire carries one of σ_rc and σ_cr).
+pub(crate) fn wire_stress(
+    model: ModelKind,
+    particle: usize,
+    step: u64,
+    s: &Mat3,
+) -> Result<Stress, MicroError> {
+    crate::ipc::to_wire(s).ok_or(MicroError::NotSymmetric {
+        model,
+        particle,
+        step,
+    })
 }
 
 /// Checks that κ and σ slices match the model's particle count.

@@ -41,16 +41,41 @@ fn trace(
                 k[(2, 2)] = -0.1;
             }
         });
-        c.step(
-            &StepCtx {
-                step,
-                time: t,
-                dt,
-                seed: 7,
-            },
-            &kappa,
-            &mut sigma,
-        )
+        let ctx = StepCtx {
+            step,
+            time: t,
+            dt,
+            seed: 7,
+        };
+        // In the planar half, κ goes the solver's way where the backend lends its κ
+        // sample: written in place (asked for twice every third step, so the loan is
+        // reused), except every third step, where the loan is left unwritten and the plain
+        // step has to give it back.
+        let mut wired = false;
+        if step < steps / 2 {
+            if step % 3 == 1 {
+                let _ = c.kappa_wire().expect("kappa_wire");
+            }
+            if let Some(w) = c.kappa_wire().expect("kappa_wire")
+                && step % 3 != 2
+            {
+                for (o, k) in w.chunks_exact_mut(4).zip(&kappa) {
+                    for (o, x) in o
+                        .iter_mut()
+                        .zip([k[(0, 0)], k[(0, 1)], k[(1, 0)], k[(1, 1)]])
+                    {
+                        o.write(x);
+                    }
+                }
+                wired = true;
+            }
+        }
+        if wired {
+            // SAFETY: the loop above wrote all 4 n words of the slice.
+            unsafe { c.step_overlapped_wired(&ctx, &kappa, &mut sigma, &mut || {}) }
+        } else {
+            c.step(&ctx, &kappa, &mut sigma)
+        }
         .expect("step");
         out.push(sigma.clone());
     }

@@ -1,8 +1,9 @@
 //! The iceoryx2 coupling backend: micro models run in worker processes, in lock-step.
 //!
-//! Per step the macro loans one κ slice holding every fluid particle, sends it and
-//! notifies the workers; each worker advances its contiguous range and sends σ(p) of
-//! that range back with a notification; the macro blocks on its listener (never spins)
+//! Per step the macro loans one κ slice holding every fluid particle (the solver writes
+//! κ into it as it computes it, `kappa_wire`; other callers hand over κ to be copied in),
+//! sends it and notifies the workers; each worker advances its contiguous range and
+//! sends σ(p) of that range back with a notification; the macro blocks on its listener (never spins)
 //! until every range of the step is in. Every reply's header is checked (run, step,
 //! epoch, range, length): a mismatch is an error, never used. Spawned workers are
 //! watched through `waitpid` every tick, every worker through iceoryx2's node list, so a
@@ -14,6 +15,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use micro_pool::handover::Written;
 use micro_pool::ipc::{self, EVENT_DEAD, Ipc, Liveness, Mode, Services, iox};
 use micro_pool::math::{Mat3, Real};
@@ -22,6 +24,7 @@ use protocol::{
     ControlKind, ControlMsg, KappaWord, PROTOCOL_VERSION, RejectReason, Role, RunId, RunInfo,
     StatePlace, StepHeader, Stress, WorkerMsg, WorkerMsgKind,
 };
+use std::mem::MaybeUninit;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -219,6 +222,9 @@ impl Slot {
 /// The micro model of all fluid particles, carried by worker processes over iceoryx2.
 pub struct IceoryxPool {
     // Ports first, then services, then the node: fields drop in declaration order.
+    /// The κ sample handed to the solver by `kappa_wire`, until it is sent (declared
+    /// before its publisher, so it is dropped first).
+    kappa_loan: Option<KappaLoan>,
     kappa_pub: Publisher<Ipc, [KappaWord], StepHeader>,
     control_pub: Publisher<Ipc, ControlMsg, ()>,
     sigma_sub: Subscriber<Ipc, [Stress], StepHeader>,
@@ -246,6 +252,9 @@ pub struct IceoryxPool {
     restore: Option<Restore>,
     notes: Vec<String>,
 }
+
+/// A loaned, not yet written κ sample.
+type KappaLoan = SampleMutUninit<Ipc, [MaybeUninit<KappaWord>], StepHeader>;
 
 fn err(msg: impl Into<String>) -> CouplingError {
     CouplingError::Transport(msg.into())
@@ -414,6 +423,7 @@ impl IceoryxPool {
             .collect();
         let mut pool = IceoryxPool {
             kappa_pub,
+            kappa_loan: None,
             control_pub,
             sigma_sub,
             diag_sub,
@@ -972,7 +982,35 @@ impl IceoryxPool {
         ipc::cleanup_dead_nodes(&self.node);
     }
 
-    /// Loan κ of every particle, send it and wake the workers.
+    /// The header of the κ sample of step `ctx`.
+    fn kappa_header(&self, ctx: &StepCtx, dim: usize) -> StepHeader {
+        StepHeader {
+            run_id: self.run.0,
+            step: ctx.step,
+            time: ctx.time,
+            dt: ctx.dt,
+            seed: ctx.seed,
+            first: 0,
+            count: self.particles as u64,
+            compute_ns: 0,
+            epoch: self.epoch,
+            worker: StepHeader::FROM_MACRO,
+            dim: dim as u32,
+            reserved: 0,
+        }
+    }
+
+    fn check_lengths(&self, kappa: usize, sigma: usize) -> Result<(), CouplingError> {
+        let n = self.particles;
+        if kappa != n || sigma != n {
+            return Err(err(format!(
+                "the pool holds {n} particles but got κ for {kappa} and room for {sigma} stresses",
+            )));
+        }
+        Ok(())
+    }
+
+    /// Loan κ of every particle, write it, send it and wake the workers.
     fn send_kappa(
         &mut self,
         ctx: &StepCtx,
@@ -980,36 +1018,48 @@ impl IceoryxPool {
         sigma_len: usize,
     ) -> Result<(), CouplingError> {
         self.ensure_usable()?;
-        let n = self.particles;
-        if kappa.len() != n || sigma_len != n {
-            return Err(err(format!(
-                "the pool holds {n} particles but got κ for {} and room for {sigma_len} stresses",
-                kappa.len(),
-            )));
-        }
+        self.check_lengths(kappa.len(), sigma_len)?;
+        // A loan the solver took but did not send (its step failed) is given back.
+        self.kappa_loan = None;
         check_kappa(self.params.kind(), ctx.step, kappa)?;
         let dim = if ipc::is_planar(kappa) { 2 } else { 3 };
         let mut sample = self
             .kappa_pub
-            .loan_slice_uninit(n * dim * dim)
+            .loan_slice_uninit(self.particles * dim * dim)
             .map_err(iox("loan κ"))?;
-        *sample.user_header_mut() = StepHeader {
-            run_id: self.run.0,
-            step: ctx.step,
-            time: ctx.time,
-            dt: ctx.dt,
-            seed: ctx.seed,
-            first: 0,
-            count: n as u64,
-            compute_ns: 0,
-            epoch: self.epoch,
-            worker: StepHeader::FROM_MACRO,
-            dim: dim as u32,
-            reserved: 0,
-        };
+        *sample.user_header_mut() = self.kappa_header(ctx, dim);
         ipc::write_kappa(sample.payload_mut(), kappa, dim);
         // SAFETY: write_kappa initialised every element of the loaned slice.
-        let sample = unsafe { sample.assume_init() };
+        self.send_written(ctx, unsafe { sample.assume_init() })
+    }
+
+    /// Send the κ sample the solver wrote through `kappa_wire` and wake the workers.
+    fn send_wired(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma_len: usize,
+    ) -> Result<(), CouplingError> {
+        self.ensure_usable()?;
+        self.check_lengths(kappa.len(), sigma_len)?;
+        let Some(mut sample) = self.kappa_loan.take() else {
+            return Err(err(format!(
+                "step {}: the solver sent κ written in place without a loaned κ sample",
+                ctx.step
+            )));
+        };
+        check_kappa(self.params.kind(), ctx.step, kappa)?;
+        debug_assert!(ipc::is_planar(kappa), "κ written in place must be planar");
+        *sample.user_header_mut() = self.kappa_header(ctx, 2);
+        // SAFETY: the caller of `step_overlapped_wired` wrote every element (its contract).
+        self.send_written(ctx, unsafe { sample.assume_init() })
+    }
+
+    fn send_written(
+        &mut self,
+        ctx: &StepCtx,
+        sample: iceoryx2::sample_mut::SampleMut<Ipc, [KappaWord], StepHeader>,
+    ) -> Result<(), CouplingError> {
         let delivered = sample.send().map_err(iox("send κ"))?;
         if delivered < self.slots.len() {
             return Err(self.lost(format!(
@@ -1019,6 +1069,27 @@ impl IceoryxPool {
             )));
         }
         self.wake_workers.notify().map_err(iox("notify workers"))?;
+        Ok(())
+    }
+
+    /// After κ went out at `t0`: run the overlapped macro work, collect σ(p), keep the
+    /// timings.
+    fn overlap_and_collect(
+        &mut self,
+        t0: Instant,
+        ctx: &StepCtx,
+        sigma: &mut [Mat3],
+        overlap: &mut dyn FnMut(),
+    ) -> Result<(), CouplingError> {
+        let t1 = Instant::now();
+        overlap();
+        let overlapped = t1.elapsed();
+        let max_compute = self.collect_sigma(ctx.step, sigma)?;
+        self.timing = StepTiming {
+            round_trip: t0.elapsed(),
+            overlapped,
+            max_compute,
+        };
         Ok(())
     }
 
@@ -1068,16 +1139,33 @@ impl Coupling for IceoryxPool {
     ) -> Result<(), CouplingError> {
         let t0 = Instant::now();
         self.send_kappa(ctx, kappa, sigma.len())?;
-        let t1 = Instant::now();
-        overlap();
-        let overlapped = t1.elapsed();
-        let max_compute = self.collect_sigma(ctx.step, sigma)?;
-        self.timing = StepTiming {
-            round_trip: t0.elapsed(),
-            overlapped,
-            max_compute,
-        };
-        Ok(())
+        self.overlap_and_collect(t0, ctx, sigma, overlap)
+    }
+
+    fn kappa_wire(&mut self) -> Result<Option<&mut [MaybeUninit<KappaWord>]>, CouplingError> {
+        self.ensure_usable()?;
+        let n = self.particles * 4;
+        if self
+            .kappa_loan
+            .as_ref()
+            .is_none_or(|l| l.payload().len() != n)
+        {
+            self.kappa_loan = None;
+            self.kappa_loan = Some(self.kappa_pub.loan_slice_uninit(n).map_err(iox("loan κ"))?);
+        }
+        Ok(self.kappa_loan.as_mut().map(|l| l.payload_mut()))
+    }
+
+    unsafe fn step_overlapped_wired(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+        overlap: &mut dyn FnMut(),
+    ) -> Result<(), CouplingError> {
+        let t0 = Instant::now();
+        self.send_wired(ctx, kappa, sigma.len())?;
+        self.overlap_and_collect(t0, ctx, sigma, overlap)
     }
 
     fn diagnostics(&mut self, out: &mut [Diagnostics]) -> Result<(), CouplingError> {

@@ -15,7 +15,8 @@ pub use multirate::MultiRate;
 use micro_pool::handover::Written;
 use micro_pool::math::{Mat3, Real};
 use micro_pool::{Diagnostics, MicroError, ModelKind, RelaxationTimes, StepCtx};
-use protocol::StatePlace;
+use protocol::{KappaWord, StatePlace};
+use std::mem::MaybeUninit;
 use std::path::Path;
 
 /// Errors of a coupling backend.
@@ -85,6 +86,34 @@ pub trait Coupling {
         sigma: &mut [Mat3],
         overlap: &mut dyn FnMut(),
     ) -> Result<(), CouplingError>;
+
+    /// A slice of `4 ·` particles words where the solver may write κ_n of the coming step
+    /// as it computes it, in the wire's 2×2 row-major blocks (κ_xx, κ_xy, κ_yx, κ_yy per
+    /// particle: a planar κ, whose z row and column are +0.0); it then calls
+    /// [`Self::step_overlapped_wired`] instead of [`Self::step_overlapped`]. A transport
+    /// through shared memory hands out its loaned κ sample, so κ is written once, while the
+    /// solver computes it, instead of copied into the sample afterwards; `None` (the
+    /// default, and every in-process backend): the solver does not write it.
+    fn kappa_wire(&mut self) -> Result<Option<&mut [MaybeUninit<KappaWord>]>, CouplingError> {
+        Ok(None)
+    }
+
+    /// [`Self::step_overlapped`] after the solver wrote the 2×2 blocks of `kappa` (planar)
+    /// into every element of the slice [`Self::kappa_wire`] gave it.
+    ///
+    /// # Safety
+    /// Every element of the slice the last `kappa_wire` call returned must have been
+    /// written since (the sample is sent as it is; an element left uninitialised would be
+    /// read by the workers).
+    unsafe fn step_overlapped_wired(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[Mat3],
+        sigma: &mut [Mat3],
+        overlap: &mut dyn FnMut(),
+    ) -> Result<(), CouplingError> {
+        self.step_overlapped(ctx, kappa, sigma, overlap)
+    }
 
     /// [`Self::step_overlapped`] with nothing to overlap.
     fn step(

@@ -8,12 +8,15 @@
 
 use super::rolie_poly::RoliePolyParams;
 use super::ucm::UcmParams;
+use crate::ipc::kappa_from_words;
 use crate::math::{Mat3, Real, deformation_step, sym_from_array, sym_to_array};
 use crate::model::{
-    MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, check_shapes,
+    MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, WireAdvance,
+    check_shapes, check_wire_shapes, wire_stress,
 };
-use protocol::{Diagnostics, ModelKind};
+use protocol::{Diagnostics, KappaWord, ModelKind, Stress};
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 /// The constitutive law of a conformation model.
 #[derive(Debug, Clone, PartialEq)]
@@ -263,6 +266,10 @@ impl MicroModel for ConformationModel {
             })
     }
 
+    fn wire(&mut self) -> Option<&mut dyn WireAdvance> {
+        Some(self)
+    }
+
     fn eta0(&self) -> Real {
         match &self.law {
             Law::Ucm(p) => p.g * p.lambda,
@@ -381,5 +388,44 @@ impl MicroModel for ConformationModel {
                 self.kind, state.model
             ))),
         }
+    }
+}
+
+// SAFETY: on Ok, the try_for_each of `advance_wire` ran for every particle (the slices
+// have the lengths check_wire_shapes checked, so the zip covers all of `sigma`) and wrote
+// each σ(p).
+unsafe impl WireAdvance for ConformationModel {
+    fn advance_wire(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[KappaWord],
+        dim: usize,
+        sigma: &mut [MaybeUninit<Stress>],
+    ) -> Result<(), MicroError> {
+        check_wire_shapes(self.count, kappa, dim, sigma)?;
+        let nm = self.law.modes();
+        let law = &self.law;
+        let (kind, first, dt) = (self.kind, self.first, ctx.dt);
+        self.a
+            .par_chunks_mut(nm)
+            .zip(kappa.par_chunks_exact(dim * dim))
+            .zip(sigma.par_iter_mut())
+            .enumerate()
+            .try_for_each(|(p, ((a, w), s))| {
+                let particle = first + p;
+                let k = kappa_from_words(w, dim);
+                if !k.iter().all(|x| x.is_finite()) {
+                    return Err(MicroError::NonFinite {
+                        model: kind,
+                        particle,
+                        step: ctx.step,
+                        what: "κ",
+                    });
+                }
+                let m = step_tensors(law, a, &k, dt)
+                    .map_err(|f| f.error(kind, particle, ctx.step, "conformation tensor"))?;
+                s.write(wire_stress(kind, particle, ctx.step, &m)?);
+                Ok(())
+            })
     }
 }

@@ -171,3 +171,173 @@ pub(crate) fn positive(key: &'static str, v: Real) -> Result<(), MicroError> {
         })
     }
 }
+
+#[cfg(test)]
+mod wire_tests {
+    use super::rolie_poly::{RoliePolyParams, RpMode};
+    use super::*;
+    use crate::ipc::{kappa_from_words, to_wire};
+    use crate::math::Mat3;
+    use crate::model::StepCtx;
+    use std::mem::MaybeUninit;
+
+    fn all_models() -> Vec<ModelParams> {
+        let rp = RoliePolyParams {
+            beta: 0.3,
+            delta: -0.5,
+            modes: vec![
+                RpMode {
+                    g: 1.0,
+                    tau_d: 10.0,
+                    tau_r: 2.0,
+                },
+                RpMode {
+                    g: 0.5,
+                    tau_d: 1.0,
+                    tau_r: 0.4,
+                },
+            ],
+        };
+        vec![
+            ModelParams::Newtonian(newtonian::NewtonianParams { eta0: 0.7 }),
+            ModelParams::OldroydB(ucm::UcmParams {
+                lambda: 1.5,
+                g: 1.0,
+            }),
+            ModelParams::Ucm(ucm::UcmParams {
+                lambda: 0.5,
+                g: 2.0,
+            }),
+            ModelParams::RoliePoly(rp.clone()),
+            ModelParams::RoliePolyNonstretch(rp),
+            ModelParams::HookeanDumbbell(hookean_dumbbell::DumbbellParams {
+                lambda: 2.0,
+                g: 1.0,
+                chains: 5,
+            }),
+            ModelParams::SlipLink(slip_link::SlipLinkParams::new(7.0, 12)),
+        ]
+    }
+
+    /// κ words of particle p at step s: planar shear and extension, or with a third
+    /// dimension.
+    fn words(n: usize, step: u64, dim: usize) -> Vec<f64> {
+        let mut w = Vec::with_capacity(n * dim * dim);
+        for p in 0..n {
+            for r in 0..dim {
+                for c in 0..dim {
+                    let x = (p + 1) as f64 * 0.3 + step as f64 * 0.1 + (r * dim + c) as f64;
+                    w.push(if r == c { 0.2 * x.sin() } else { x.cos() });
+                }
+            }
+        }
+        w
+    }
+
+    /// A model stepped through `advance_wire` (where it has that path) gives the wire
+    /// form of the σ(p) `advance` gives, bit for bit, and ends in the same state, in 2D
+    /// and 3D; a model without it (`None`) is left as it was.
+    #[test]
+    fn the_wire_path_gives_the_bits_of_advance() {
+        let (first, n) = (3, 6);
+        for p in all_models() {
+            let mut plain = build_model(&p, first, n, 5).unwrap();
+            let mut wire = build_model(&p, first, n, 5).unwrap();
+            let mut has_path = false;
+            for step in 0..8u64 {
+                let dim = if step % 2 == 0 { 2 } else { 3 };
+                let w = words(n, step, dim);
+                let kappa: Vec<Mat3> = w
+                    .chunks(dim * dim)
+                    .map(|b| kappa_from_words(b, dim))
+                    .collect();
+                let ctx = StepCtx {
+                    step,
+                    time: step as f64 * 1e-3,
+                    dt: 1e-3,
+                    seed: 5,
+                };
+                let mut sigma = vec![Mat3::zeros(); n];
+                plain.advance(&ctx, &kappa, &mut sigma).unwrap();
+                let mut out = vec![MaybeUninit::uninit(); n];
+                match wire.wire().map(|m| m.advance_wire(&ctx, &w, dim, &mut out)) {
+                    Some(r) => {
+                        r.unwrap();
+                        has_path = true;
+                        for (i, (o, s)) in out.iter().zip(&sigma).enumerate() {
+                            // SAFETY: Some(Ok) initialises every element.
+                            let o = unsafe { o.assume_init() };
+                            assert_eq!(
+                                Some(o),
+                                to_wire(s),
+                                "{}: σ(p) of particle {i} at step {step}",
+                                p.kind()
+                            );
+                        }
+                    }
+                    None => {
+                        assert!(!has_path, "{}: the wire path came and went", p.kind());
+                        wire.advance(&ctx, &kappa, &mut sigma.clone()).unwrap();
+                    }
+                }
+                assert_eq!(wire.export_state(), plain.export_state(), "{}", p.kind());
+            }
+            let expected = matches!(
+                p.kind(),
+                ModelKind::Newtonian
+                    | ModelKind::OldroydB
+                    | ModelKind::Ucm
+                    | ModelKind::RoliePoly
+                    | ModelKind::RoliePolyNonstretch
+            );
+            assert_eq!(has_path, expected, "{}", p.kind());
+            // Wrong shapes are refused, naming the counts.
+            let mut short = vec![MaybeUninit::uninit(); n - 1];
+            let ctx = StepCtx {
+                step: 9,
+                time: 0.0,
+                dt: 1e-3,
+                seed: 5,
+            };
+            if let Some(r) = wire
+                .wire()
+                .map(|m| m.advance_wire(&ctx, &words(n, 9, 2), 2, &mut short))
+            {
+                let e = r.unwrap_err().to_string();
+                assert!(e.contains("room for 5 stresses"), "{e}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_non_finite_kappa_on_the_wire_names_the_particle() {
+        let p = ModelParams::OldroydB(ucm::UcmParams {
+            lambda: 1.0,
+            g: 1.0,
+        });
+        let mut m = build_model(&p, 10, 4, 1).unwrap();
+        let mut w = words(4, 0, 2);
+        w[2 * 4 + 1] = f64::NAN;
+        let mut out = vec![MaybeUninit::uninit(); 4];
+        let ctx = StepCtx {
+            step: 7,
+            time: 0.0,
+            dt: 1e-3,
+            seed: 1,
+        };
+        let e = m
+            .wire()
+            .unwrap()
+            .advance_wire(&ctx, &w, 2, &mut out)
+            .unwrap_err();
+        assert_eq!(
+            e,
+            MicroError::NonFinite {
+                model: ModelKind::OldroydB,
+                particle: 12,
+                step: 7,
+                what: "κ"
+            }
+        );
+    }
+}

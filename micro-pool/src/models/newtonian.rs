@@ -2,12 +2,15 @@
 //! A Newtonian scene needs no workers: the macro solver evaluates it in-process.
 
 use super::positive;
+use crate::ipc::kappa_from_words;
 use crate::math::{Mat3, Real};
 use crate::model::{
-    MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, check_shapes,
+    MicroError, MicroModel, ModelState, RelaxationTimes, StatePayload, StepCtx, WireAdvance,
+    check_shapes, check_wire_shapes, wire_stress,
 };
-use protocol::{Diagnostics, ModelKind};
+use protocol::{Diagnostics, KappaWord, ModelKind, Stress};
 use serde::{Deserialize, Serialize};
+use std::mem::MaybeUninit;
 
 /// Newtonian parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -86,6 +89,9 @@ impl MicroModel for Newtonian {
         self.last.copy_from_slice(sigma);
         Ok(())
     }
+    fn wire(&mut self) -> Option<&mut dyn WireAdvance> {
+        Some(self)
+    }
     fn eta0(&self) -> Real {
         self.params.eta0
     }
@@ -120,6 +126,40 @@ impl MicroModel for Newtonian {
                 "state holds {} particles, model {}",
                 state.count, self.count
             )));
+        }
+        Ok(())
+    }
+}
+
+// SAFETY: on Ok, the loop of `advance_wire` ran over every particle (the slices have the
+// lengths check_wire_shapes checked, so the zip covers all of `sigma`) and wrote each σ(p).
+unsafe impl WireAdvance for Newtonian {
+    fn advance_wire(
+        &mut self,
+        ctx: &StepCtx,
+        kappa: &[KappaWord],
+        dim: usize,
+        sigma: &mut [MaybeUninit<Stress>],
+    ) -> Result<(), MicroError> {
+        check_wire_shapes(self.count, kappa, dim, sigma)?;
+        let m = ModelKind::Newtonian;
+        for (p, ((w, s), last)) in kappa
+            .chunks_exact(dim * dim)
+            .zip(sigma.iter_mut())
+            .zip(self.last.iter_mut())
+            .enumerate()
+        {
+            let k = kappa_from_words(w, dim);
+            if !k.iter().all(|x| x.is_finite()) {
+                return Err(MicroError::NonFinite {
+                    model: m,
+                    particle: self.first + p,
+                    step: ctx.step,
+                    what: "κ",
+                });
+            }
+            *last = (k + k.transpose()) * self.params.eta0;
+            s.write(wire_stress(m, self.first + p, ctx.step, last)?);
         }
         Ok(())
     }

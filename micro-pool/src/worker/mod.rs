@@ -3,7 +3,9 @@
 //!
 //! Loop: block on a WaitSet (the macro's wake-up event, plus a slow interval tick for
 //! liveness checks: no busy spinning) → handle control messages → take κ of step n →
-//! advance the range → publish σ(p) of step n → notify the macro. The worker exits on
+//! advance the range (a model with `advance_wire` reads κ from the received sample and
+//! writes σ(p) into the loaned one; others go through the worker's buffers) → publish
+//! σ(p) of step n → notify the macro. The worker exits on
 //! `Shutdown`, on SIGINT/SIGTERM, and by itself within a second when the macro's node
 //! is dead or gone (it then reclaims the dead macro's shared memory).
 
@@ -577,10 +579,7 @@ impl Worker {
                     a.particles
                 )));
             }
-            ipc::read_kappa(payload, dim, a.first, &mut a.kappa);
-            drop(sample);
             test_kill_hook(&self.run_dir, a.index, h.step);
-            let t0 = Instant::now();
             let ctx = StepCtx {
                 step: h.step,
                 time: h.time,
@@ -588,12 +587,37 @@ impl Worker {
                 seed: a.seed,
             };
             a.next_step = h.step;
-            a.model.advance(&ctx, &a.kappa, &mut a.sigma)?;
-            let compute_ns = t0.elapsed().as_nanos() as u64;
             let mut out = a
                 .sigma_pub
                 .loan_slice_uninit(a.count)
                 .map_err(iox("loan σ"))?;
+            let d2 = dim * dim;
+            let words = &payload[a.first * d2..(a.first + a.count) * d2];
+            // The model reads κ from the received sample and writes σ(p) into the loaned
+            // one as it goes; a model without that path goes through the worker's buffers.
+            let t0 = Instant::now();
+            let compute_ns = match a.model.wire() {
+                Some(w) => {
+                    w.advance_wire(&ctx, words, dim, out.payload_mut())?;
+                    t0.elapsed().as_nanos() as u64
+                }
+                None => {
+                    ipc::read_kappa(payload, dim, a.first, &mut a.kappa);
+                    let t1 = Instant::now();
+                    a.model.advance(&ctx, &a.kappa, &mut a.sigma)?;
+                    let ns = t1.elapsed().as_nanos() as u64;
+                    if let Err(i) = ipc::write_stress(out.payload_mut(), &a.sigma) {
+                        return Err(WorkerError::Protocol(format!(
+                            "σ(p) of particle {} at step {} is not symmetric bit for bit ({} model): the wire carries symmetric tensors",
+                            a.first + i,
+                            h.step,
+                            a.model.kind()
+                        )));
+                    }
+                    ns
+                }
+            };
+            drop(sample);
             *out.user_header_mut() = StepHeader {
                 first: a.first as u64,
                 count: a.count as u64,
@@ -603,15 +627,8 @@ impl Worker {
                 dim: 3,
                 ..h
             };
-            if let Err(i) = ipc::write_stress(out.payload_mut(), &a.sigma) {
-                return Err(WorkerError::Protocol(format!(
-                    "σ(p) of particle {} at step {} is not symmetric bit for bit ({} model): the wire carries symmetric tensors",
-                    a.first + i,
-                    h.step,
-                    a.model.kind()
-                )));
-            }
-            // SAFETY: write_stress initialised every element of the loaned slice.
+            // SAFETY: advance_wire (on Ok, a `WireAdvance` promise) or write_stress
+            // initialised every element.
             let out = unsafe { out.assume_init() };
             out.send().map_err(iox("send σ"))?;
             self.wake_macro.notify().map_err(iox("notify macro"))?;
