@@ -224,6 +224,28 @@ pub fn step_tensors(
     Ok(stress)
 }
 
+/// One particle's step of [`MicroModel::advance`] and [`WireAdvance::advance_wire`]: κ
+/// must be finite; returns σ(p).
+fn step_particle(
+    kind: ModelKind,
+    law: &Law,
+    particle: usize,
+    step: u64,
+    a: &mut [Mat3],
+    k: &Mat3,
+    dt: Real,
+) -> Result<Mat3, MicroError> {
+    if !k.iter().all(|x| x.is_finite()) {
+        return Err(MicroError::NonFinite {
+            model: kind,
+            particle,
+            step,
+            what: "κ",
+        });
+    }
+    step_tensors(law, a, k, dt).map_err(|f| f.error(kind, particle, step, "conformation tensor"))
+}
+
 impl MicroModel for ConformationModel {
     fn kind(&self) -> ModelKind {
         self.kind
@@ -251,17 +273,7 @@ impl MicroModel for ConformationModel {
             .zip(sigma.par_iter_mut())
             .enumerate()
             .try_for_each(|(p, ((a, k), s))| {
-                let particle = first + p;
-                if !k.iter().all(|x| x.is_finite()) {
-                    return Err(MicroError::NonFinite {
-                        model: kind,
-                        particle,
-                        step: ctx.step,
-                        what: "κ",
-                    });
-                }
-                *s = step_tensors(law, a, k, dt)
-                    .map_err(|f| f.error(kind, particle, ctx.step, "conformation tensor"))?;
+                *s = step_particle(kind, law, first + p, ctx.step, a, k, dt)?;
                 Ok(())
             })
     }
@@ -412,18 +424,8 @@ unsafe impl WireAdvance for ConformationModel {
             .zip(sigma.par_iter_mut())
             .enumerate()
             .try_for_each(|(p, ((a, w), s))| {
-                let particle = first + p;
-                let k = kappa_from_words(w, dim);
-                if !k.iter().all(|x| x.is_finite()) {
-                    return Err(MicroError::NonFinite {
-                        model: kind,
-                        particle,
-                        step: ctx.step,
-                        what: "κ",
-                    });
-                }
-                let m = step_tensors(law, a, &k, dt)
-                    .map_err(|f| f.error(kind, particle, ctx.step, "conformation tensor"))?;
+                let (particle, k) = (first + p, kappa_from_words(w, dim));
+                let m = step_particle(kind, law, particle, ctx.step, a, &k, dt)?;
                 s.write(wire_stress(kind, particle, ctx.step, &m)?);
                 Ok(())
             })

@@ -58,6 +58,21 @@ impl Newtonian {
     }
 }
 
+impl Newtonian {
+    /// σ = η0 (κ + κᵀ) of one particle; κ must be finite.
+    fn stress_of(&self, particle: usize, step: u64, k: &Mat3) -> Result<Mat3, MicroError> {
+        if !k.iter().all(|x| x.is_finite()) {
+            return Err(MicroError::NonFinite {
+                model: ModelKind::Newtonian,
+                particle,
+                step,
+                what: "κ",
+            });
+        }
+        Ok((k + k.transpose()) * self.params.eta0)
+    }
+}
+
 impl MicroModel for Newtonian {
     fn kind(&self) -> ModelKind {
         ModelKind::Newtonian
@@ -76,15 +91,7 @@ impl MicroModel for Newtonian {
     ) -> Result<(), MicroError> {
         check_shapes(self.count, kappa, sigma)?;
         for (p, (k, s)) in kappa.iter().zip(sigma.iter_mut()).enumerate() {
-            if !k.iter().all(|x| x.is_finite()) {
-                return Err(MicroError::NonFinite {
-                    model: ModelKind::Newtonian,
-                    particle: self.first + p,
-                    step: ctx.step,
-                    what: "κ",
-                });
-            }
-            *s = (k + k.transpose()) * self.params.eta0;
+            *s = self.stress_of(self.first + p, ctx.step, k)?;
         }
         self.last.copy_from_slice(sigma);
         Ok(())
@@ -142,24 +149,15 @@ unsafe impl WireAdvance for Newtonian {
         sigma: &mut [MaybeUninit<Stress>],
     ) -> Result<(), MicroError> {
         check_wire_shapes(self.count, kappa, dim, sigma)?;
-        let m = ModelKind::Newtonian;
-        for (p, ((w, s), last)) in kappa
+        for (p, (w, s)) in kappa
             .chunks_exact(dim * dim)
             .zip(sigma.iter_mut())
-            .zip(self.last.iter_mut())
             .enumerate()
         {
-            let k = kappa_from_words(w, dim);
-            if !k.iter().all(|x| x.is_finite()) {
-                return Err(MicroError::NonFinite {
-                    model: m,
-                    particle: self.first + p,
-                    step: ctx.step,
-                    what: "κ",
-                });
-            }
-            *last = (k + k.transpose()) * self.params.eta0;
-            s.write(wire_stress(m, self.first + p, ctx.step, last)?);
+            let particle = self.first + p;
+            let m = self.stress_of(particle, ctx.step, &kappa_from_words(w, dim))?;
+            s.write(wire_stress(ModelKind::Newtonian, particle, ctx.step, &m)?);
+            self.last[p] = m;
         }
         Ok(())
     }
