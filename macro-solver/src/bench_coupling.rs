@@ -183,6 +183,26 @@ fn drive<C: Coupling>(
     })
 }
 
+/// [`drive`] through the pool, with the round trip and the slowest worker's compute
+/// from its timings.
+fn drive_pool(pool: &mut IceoryxPool, args: &Args, n: usize) -> Result<Figures, CouplingError> {
+    drive(pool, args, n, |p| {
+        let t = p.last_timing();
+        Some((t.round_trip, t.max_compute))
+    })
+}
+
+/// Options for `count` workers spawned from `--worker-exe` (default: this `mss`).
+fn spawned(args: &Args, count: usize, run_dir: std::path::PathBuf) -> PoolOptions {
+    let mut opts = PoolOptions::spawn(count, run_dir);
+    opts.workers = WorkerSource::Spawn {
+        count,
+        exe: args.worker_exe.clone(),
+        threads: None,
+    };
+    opts
+}
+
 /// Run the benchmark and print its table.
 pub fn run(args: &Args) -> anyhow::Result<()> {
     let params = bench_params(&args.model)?;
@@ -251,10 +271,7 @@ pub fn run(args: &Args) -> anyhow::Result<()> {
         opts.workers = source;
         let mut pool = IceoryxPool::launch(&params, n, args.seed, opts)?;
         println!("# {}", pool.describe());
-        let f = drive(&mut pool, args, n, |p| {
-            let t = p.last_timing();
-            Some((t.round_trip, t.max_compute))
-        })?;
+        let f = drive_pool(&mut pool, args, n)?;
         pool.shutdown()?;
         let step = args.sph_us + f.compute + f.coupling;
         println!(
@@ -299,17 +316,9 @@ fn floor(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
     );
     for &count in args.workers.iter().filter(|w| **w > 0) {
         for n in [16, args.particles] {
-            let mut opts = PoolOptions::spawn(count, base_dir.join(format!("floor-w{count}-{n}")));
-            opts.workers = WorkerSource::Spawn {
-                count,
-                exe: args.worker_exe.clone(),
-                threads: None,
-            };
+            let opts = spawned(args, count, base_dir.join(format!("floor-w{count}-{n}")));
             let mut pool = IceoryxPool::launch(&params, n, args.seed, opts)?;
-            let f = drive(&mut pool, args, n, |p| {
-                let t = p.last_timing();
-                Some((t.round_trip, t.max_compute))
-            })?;
+            let f = drive_pool(&mut pool, args, n)?;
             pool.shutdown()?;
             println!(
                 "{count:>8} {n:>10} {:>14.1} {:>17.1} {:>12.1}",
@@ -374,12 +383,7 @@ fn channel(args: &Args, base_dir: &std::path::Path) -> anyhow::Result<()> {
         );
     }
     for &count in args.workers.iter().filter(|w| **w > 0) {
-        let mut opts = PoolOptions::spawn(count, base_dir.join(format!("channel-w{count}")));
-        opts.workers = WorkerSource::Spawn {
-            count,
-            exe: args.worker_exe.clone(),
-            threads: None,
-        };
+        let opts = spawned(args, count, base_dir.join(format!("channel-w{count}")));
         let mut pool = IceoryxPool::launch(&cfg.raw.model, nf, cfg.raw.seed, opts)?;
         let mut solver = Solver::new(Params::from_config(&cfg), geom.clone(), cfg.h, pool.eta0());
         for _ in 0..20 {

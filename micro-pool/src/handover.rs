@@ -301,7 +301,6 @@ mod tests {
     use crate::model::StepCtx;
     use crate::models::ModelParams;
     use crate::models::hookean_dumbbell::DumbbellParams;
-    use crate::models::rolie_poly::{RoliePolyParams, RpMode};
     use crate::models::slip_link::SlipLinkParams;
 
     fn advance(m: &mut dyn crate::MicroModel, from: u64, to: u64) -> Vec<u64> {
@@ -336,22 +335,7 @@ mod tests {
                 g: 1.0,
                 chains: 5,
             }),
-            ModelParams::RoliePoly(RoliePolyParams {
-                beta: 0.3,
-                delta: -0.5,
-                modes: vec![
-                    RpMode {
-                        g: 1.0,
-                        tau_d: 10.0,
-                        tau_r: 2.0,
-                    },
-                    RpMode {
-                        g: 0.5,
-                        tau_d: 1.0,
-                        tau_r: 0.4,
-                    },
-                ],
-            }),
+            ModelParams::RoliePoly(crate::models::two_mode_rolie_poly()),
         ]
     }
 

@@ -1072,15 +1072,23 @@ impl IceoryxPool {
         Ok(())
     }
 
-    /// After κ went out at `t0`: run the overlapped macro work, collect σ(p), keep the
-    /// timings.
-    fn overlap_and_collect(
+    /// One exchange: send κ (`wired`: the sample the solver wrote through `kappa_wire`,
+    /// otherwise copied from `kappa`), run the overlapped macro work, collect σ(p), keep
+    /// the timings.
+    fn exchange(
         &mut self,
-        t0: Instant,
         ctx: &StepCtx,
+        kappa: &[Mat3],
         sigma: &mut [Mat3],
         overlap: &mut dyn FnMut(),
+        wired: bool,
     ) -> Result<(), CouplingError> {
+        let t0 = Instant::now();
+        if wired {
+            self.send_wired(ctx, kappa, sigma.len())?;
+        } else {
+            self.send_kappa(ctx, kappa, sigma.len())?;
+        }
         let t1 = Instant::now();
         overlap();
         let overlapped = t1.elapsed();
@@ -1137,21 +1145,14 @@ impl Coupling for IceoryxPool {
         sigma: &mut [Mat3],
         overlap: &mut dyn FnMut(),
     ) -> Result<(), CouplingError> {
-        let t0 = Instant::now();
-        self.send_kappa(ctx, kappa, sigma.len())?;
-        self.overlap_and_collect(t0, ctx, sigma, overlap)
+        self.exchange(ctx, kappa, sigma, overlap, false)
     }
 
     fn kappa_wire(&mut self) -> Result<Option<&mut [MaybeUninit<KappaWord>]>, CouplingError> {
         self.ensure_usable()?;
-        let n = self.particles * 4;
-        if self
-            .kappa_loan
-            .as_ref()
-            .is_none_or(|l| l.payload().len() != n)
-        {
-            self.kappa_loan = None;
-            self.kappa_loan = Some(self.kappa_pub.loan_slice_uninit(n).map_err(iox("loan κ"))?);
+        if self.kappa_loan.is_none() {
+            let loan = self.kappa_pub.loan_slice_uninit(self.particles * 4);
+            self.kappa_loan = Some(loan.map_err(iox("loan κ"))?);
         }
         Ok(self.kappa_loan.as_mut().map(|l| l.payload_mut()))
     }
@@ -1163,9 +1164,7 @@ impl Coupling for IceoryxPool {
         sigma: &mut [Mat3],
         overlap: &mut dyn FnMut(),
     ) -> Result<(), CouplingError> {
-        let t0 = Instant::now();
-        self.send_wired(ctx, kappa, sigma.len())?;
-        self.overlap_and_collect(t0, ctx, sigma, overlap)
+        self.exchange(ctx, kappa, sigma, overlap, true)
     }
 
     fn diagnostics(&mut self, out: &mut [Diagnostics]) -> Result<(), CouplingError> {

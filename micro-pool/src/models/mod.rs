@@ -172,9 +172,30 @@ pub(crate) fn positive(key: &'static str, v: Real) -> Result<(), MicroError> {
     }
 }
 
+/// A two-mode Rolie-Poly set with CCR, for tests.
+#[cfg(test)]
+pub(crate) fn two_mode_rolie_poly() -> rolie_poly::RoliePolyParams {
+    use rolie_poly::RpMode;
+    rolie_poly::RoliePolyParams {
+        beta: 0.3,
+        delta: -0.5,
+        modes: vec![
+            RpMode {
+                g: 1.0,
+                tau_d: 10.0,
+                tau_r: 2.0,
+            },
+            RpMode {
+                g: 0.5,
+                tau_d: 1.0,
+                tau_r: 0.4,
+            },
+        ],
+    }
+}
+
 #[cfg(test)]
 mod wire_tests {
-    use super::rolie_poly::{RoliePolyParams, RpMode};
     use super::*;
     use crate::ipc::{kappa_from_words, to_wire};
     use crate::math::Mat3;
@@ -182,22 +203,7 @@ mod wire_tests {
     use std::mem::MaybeUninit;
 
     fn all_models() -> Vec<ModelParams> {
-        let rp = RoliePolyParams {
-            beta: 0.3,
-            delta: -0.5,
-            modes: vec![
-                RpMode {
-                    g: 1.0,
-                    tau_d: 10.0,
-                    tau_r: 2.0,
-                },
-                RpMode {
-                    g: 0.5,
-                    tau_d: 1.0,
-                    tau_r: 0.4,
-                },
-            ],
-        };
+        let rp = two_mode_rolie_poly();
         vec![
             ModelParams::Newtonian(newtonian::NewtonianParams { eta0: 0.7 }),
             ModelParams::OldroydB(ucm::UcmParams {

@@ -607,12 +607,12 @@ impl Worker {
                     a.model.advance(&ctx, &a.kappa, &mut a.sigma)?;
                     let ns = t1.elapsed().as_nanos() as u64;
                     if let Err(i) = ipc::write_stress(out.payload_mut(), &a.sigma) {
-                        return Err(WorkerError::Protocol(format!(
-                            "σ(p) of particle {} at step {} is not symmetric bit for bit ({} model): the wire carries symmetric tensors",
-                            a.first + i,
-                            h.step,
-                            a.model.kind()
-                        )));
+                        return Err(MicroError::NotSymmetric {
+                            model: a.model.kind(),
+                            particle: a.first + i,
+                            step: h.step,
+                        }
+                        .into());
                     }
                     ns
                 }
