@@ -472,3 +472,48 @@ pub fn signal(pid: u32, sig: i32) {
     let r = unsafe { libc::kill(pid as libc::pid_t, sig) };
     assert_eq!(r, 0, "kill -{sig} {pid} failed");
 }
+
+/// The records of RUN_DIR/events.jsonl.
+pub fn events(dir: &Path) -> Vec<macro_solver::run::events::Record> {
+    macro_solver::run::events::read(dir).unwrap()
+}
+
+/// Each `micro` event of a run: (backend, model, worker count).
+pub fn micro_events(dir: &Path) -> Vec<(String, String, usize)> {
+    use macro_solver::run::events::Event;
+    events(dir)
+        .into_iter()
+        .filter_map(|r| match r.event {
+            Event::Micro {
+                backend,
+                model,
+                workers,
+                ..
+            } => Some((backend, model, workers.len())),
+            _ => None,
+        })
+        .collect()
+}
+
+/// Each `swap` event of a run: (from, to, state, epoch).
+pub fn swap_events(dir: &Path) -> Vec<(String, String, String, u32)> {
+    use macro_solver::run::events::Event;
+    events(dir)
+        .into_iter()
+        .filter_map(|r| match r.event {
+            Event::Swap {
+                from,
+                to,
+                state,
+                epoch,
+                ..
+            } => Some((from, to, state, epoch)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The swap event of a same-model (oldroyd-b) swap into epoch 1.
+pub fn native_swap() -> (String, String, String, u32) {
+    ("oldroyd-b".into(), "oldroyd-b".into(), "native".into(), 1)
+}

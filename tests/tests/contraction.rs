@@ -118,11 +118,7 @@ fn short_coupled_slip_link_run_in_the_contraction() {
     );
     let s = summary(&run);
     assert_eq!(s["model"], "slip-link");
-    assert!(
-        s["coupling"].as_str().unwrap().contains("2 workers"),
-        "{}",
-        s["coupling"]
-    );
+    assert_eq!(s["workers"], 2, "{}", s["coupling"]);
     let rho = s["mean_density"].as_f64().unwrap();
     assert!((rho - 1.0).abs() < 1e-3, "mean density {rho}");
     let d = s["density_fluctuation_max"].as_f64().unwrap();

@@ -1,7 +1,8 @@
 //! Where explicit WCSPH fails (SPEC §2.1), the run stops with a message naming the step,
 //! the particle and the quantity, and writes no summary (no garbage results).
 
-use mss_tests::{mss, scratch};
+use mss_tests::{events, mss, scratch};
+use std::path::Path;
 use std::time::Duration;
 
 fn scene(dt: &str, extra: &str) -> String {
@@ -82,11 +83,7 @@ fn unstable_run_stops_with_a_clear_message() {
         !run_dir.join("summary.json").exists(),
         "a failed run must not write a summary"
     );
-    let log = std::fs::read_to_string(run_dir.join("run.log")).unwrap();
-    assert!(
-        log.contains("stopped:") && log.contains("failed.vtu"),
-        "{log}"
-    );
+    assert_eq!(stopped(&run_dir), vec![class.clone()]);
     assert!(run_dir.join("failed.vtu").exists());
 }
 
@@ -246,11 +243,7 @@ tau-d = 0.001
         1,
         "{err}"
     );
-    let log = std::fs::read_to_string(run_dir.join("run.log")).unwrap();
-    assert!(
-        log.contains("stopped:") && log.contains("lost positive definiteness"),
-        "{log}"
-    );
+    assert_eq!(stopped(&run_dir), vec![class]);
 }
 
 /// The classifier maps the typed errors (the solver's, a model's, the code a worker sent
@@ -398,4 +391,15 @@ fn stability_quick_writes_the_map() {
         "{}",
         png.len()
     );
+}
+
+/// The classes of the run's `stopped` events.
+fn stopped(run_dir: &Path) -> Vec<String> {
+    events(run_dir)
+        .into_iter()
+        .filter_map(|r| match r.event {
+            macro_solver::run::events::Event::Stopped { class, .. } => Some(class),
+            _ => None,
+        })
+        .collect()
 }

@@ -2,6 +2,8 @@
 //! every interrupted, killed, crashed or resized run ends with CSV and VTK
 //! files byte-identical to those of an unbroken run of the same scene.
 
+use macro_solver::coupling::LostHow;
+use macro_solver::run::events::Event;
 use mss_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -121,11 +123,12 @@ fn sigint_stops_with_a_checkpoint_and_resume_skips_a_corrupt_one() {
             err.contains("checksum mismatch") && err.contains("using an older one"),
             "{err}"
         );
-        let log = std::fs::read_to_string(out.join("run.log")).unwrap();
-        assert!(
-            log.contains("resuming scene startup-oldroyd-b from the checkpoint at step 800"),
-            "{log}"
-        );
+        let resumed: Vec<u64> = events(&out)
+            .iter()
+            .filter(|r| matches!(r.event, Event::Started { resumed: true, .. }))
+            .map(|r| r.step)
+            .collect();
+        assert_eq!(resumed, vec![800]);
         assert_same_outputs(&refd, &out, "SIGINT + resume past a corrupt checkpoint");
         assert_eq!(status_json(&out)["state"], "finished");
         // A finished run has nothing to resume.
@@ -196,8 +199,12 @@ fn killed_macro_resumes_with_another_pool_size() {
         let o = resume(&prefix, &out, &["--workers", "1"]);
         let err = ok(&o, "mss resume --workers 1");
         assert!(err.contains("belongs to another run"), "{err}");
-        let log = std::fs::read_to_string(out.join("run.log")).unwrap();
-        assert!(log.contains("1 workers: worker 0"), "{log}");
+        let micro = micro_events(&out);
+        assert_eq!(
+            micro.last(),
+            Some(&("iceoryx2".to_string(), "oldroyd-b".to_string(), 1)),
+            "{micro:?}"
+        );
         assert_same_outputs(&refd, &out, "killed macro + resume with 1 worker");
         assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
     })
@@ -224,14 +231,26 @@ fn a_killed_worker_is_recovered_bit_identically() {
         kill9(victim);
         let o = finish(child, "run with a killed worker");
         ok(&o, "the run with a killed worker");
-        let log = std::fs::read_to_string(out.join("run.log")).unwrap();
-        assert!(
-            log.contains("worker lost: step ")
-                && log.contains(&format!("pid {victim}"))
-                && log.contains("SIGKILL"),
-            "{log}"
-        );
-        assert!(log.contains("rolled back to step 500"), "{log}");
+        let ev = events(&out);
+        let lost: Vec<_> = ev
+            .iter()
+            .filter_map(|r| match &r.event {
+                Event::WorkerLost {
+                    how,
+                    workers,
+                    from_step,
+                    ..
+                } => Some((how.clone(), workers.clone(), *from_step)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(lost, vec![(LostHow::Signal(9), vec![(1, victim)], 500)]);
+        let back: Vec<u64> = ev
+            .iter()
+            .filter(|r| r.event == Event::RolledBack)
+            .map(|r| r.step)
+            .collect();
+        assert_eq!(back, vec![500]);
         assert_eq!(status_json(&out)["recoveries"], 1);
         assert_same_outputs(&refd, &out, "a killed worker, recovered");
         assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
@@ -266,9 +285,19 @@ fn repeated_crashes_back_off_then_fail_and_fail_policy_stops_at_once() {
                 && err.contains("step 150"),
             "{err}"
         );
-        let log = std::fs::read_to_string(out.join("run.log")).unwrap();
-        assert!(log.contains("restart 1 of at most 2 in 0.05 s"), "{log}");
-        assert!(log.contains("restart 2 of at most 2 in 0.10 s"), "{log}");
+        let restarts: Vec<(u32, u32, f64)> = events(&out)
+            .into_iter()
+            .filter_map(|r| match r.event {
+                Event::WorkerLost {
+                    restart,
+                    max,
+                    wait_s,
+                    ..
+                } => Some((restart, max, wait_s)),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(restarts, vec![(1, 2, 0.05), (2, 2, 0.1)]);
         assert_eq!(status_json(&out)["state"], "failed");
         assert!(!out.join("summary.json").exists());
 
@@ -362,11 +391,7 @@ fn commands_resize_and_swap_a_running_run_without_changing_its_results() {
             String::from_utf8_lossy(&o.stderr)
         );
         ok(&finish(child, "commanded run"), "the commanded run");
-        let log = std::fs::read_to_string(out.join("run.log")).unwrap();
-        assert!(
-            log.contains("oldroyd-b → oldroyd-b (native state), epoch 1"),
-            "{log}"
-        );
+        assert_eq!(swap_events(&out), vec![native_swap()]);
         let summary = summary(&out);
         assert_eq!(summary["epochs"].as_array().unwrap().len(), 2);
         assert_same_outputs(&refd, &out, "resized and swapped by commands");

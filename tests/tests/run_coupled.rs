@@ -26,12 +26,13 @@ fn identical_for_worker_counts(model: &'static str, end: f64) {
         let dir = TempDir::new("run");
         let config = short_scene(dir.path(), model, end);
         let reference = dir.path().join("w0");
-        let log = mss_run_ok(&prefix, &config, &reference, &["--workers", "0"]);
-        assert!(log.contains("micro: in-process"), "{log}");
-        for n in ["1", "2"] {
+        mss_run_ok(&prefix, &config, &reference, &["--workers", "0"]);
+        assert_eq!(micro_events(&reference)[0].0, "in-process");
+        for n in [1, 2] {
             let out = dir.path().join(format!("w{n}"));
-            let log = mss_run_ok(&prefix, &config, &out, &["--workers", n]);
-            assert!(log.contains(&format!("{n} workers")), "{log}");
+            mss_run_ok(&prefix, &config, &out, &["--workers", &n.to_string()]);
+            let m = &micro_events(&out)[0];
+            assert_eq!((m.0.as_str(), m.2), ("iceoryx2", n), "{m:?}");
             assert_same_outputs(
                 &reference,
                 &out,
@@ -94,13 +95,14 @@ fn a_newtonian_scene_starts_no_workers() {
             std::fs::read_to_string(root().join("configs/poiseuille-newtonian.toml")).unwrap();
         let config = dir.path().join("n.toml");
         std::fs::write(&config, text.replace("end = 3.0", "end = 0.2")).unwrap();
-        let log = mss_run_ok(
+        mss_run_ok(
             &prefix,
             &config,
             &dir.path().join("out"),
             &["--workers", "2"],
         );
-        assert!(log.contains("micro: in-process"), "{log}");
+        let m = micro_events(&dir.path().join("out"));
+        assert_eq!(m, vec![("in-process".into(), "newtonian".into(), 0)]);
         assert!(!dir.path().join("out/run.json").exists());
     })
 }

@@ -2,7 +2,7 @@
 //! scheduler, SIGCHLD, SIGWINCH) interrupt iceoryx2 waits; a run must go on through
 //! them. (A run stopped and continued once died here with `InterruptSignal`.)
 
-use mss_tests::{TempDir, mss_cmd, pids_in, root, summary, unique_prefix, wait_watched, watchdog};
+use mss_tests::{TempDir, mss_cmd, root, summary, unique_prefix, wait_watched, watchdog};
 use std::process::Stdio;
 use std::time::{Duration, Instant};
 
@@ -41,23 +41,25 @@ fn a_stopped_and_continued_run_completes() {
             .unwrap();
         // Wait until the workers run, then stop and continue every process of the run.
         let start = Instant::now();
-        let log = loop {
-            let log = std::fs::read_to_string(out.join("run.log")).unwrap_or_default();
-            if log.contains("micro: iceoryx2 pool") && log.contains("step ") {
-                break log;
+        let mut pids: Vec<u32> = loop {
+            let ev = macro_solver::run::events::read(&out).unwrap_or_default();
+            let started = ev
+                .iter()
+                .any(|r| matches!(r.event, macro_solver::run::events::Event::Checkpoint { .. }));
+            let workers = ev.iter().find_map(|r| match &r.event {
+                macro_solver::run::events::Event::Micro { workers, .. } => Some(workers.clone()),
+                _ => None,
+            });
+            if let (true, Some(w)) = (started, workers) {
+                break w.iter().map(|&(_, pid)| pid).collect();
             }
             assert!(
                 start.elapsed() < Duration::from_secs(120),
-                "the run did not start: {log}"
+                "the run did not start: {ev:?}"
             );
             std::thread::sleep(Duration::from_millis(50));
         };
-        let line = log
-            .lines()
-            .find(|l| l.contains("micro: iceoryx2 pool"))
-            .unwrap();
-        let mut pids = pids_in(line);
-        assert_eq!(pids.len(), 2, "{line}");
+        assert_eq!(pids.len(), 2, "{pids:?}");
         pids.push(child.id());
         for p in &pids {
             signal(*p, libc::SIGSTOP);

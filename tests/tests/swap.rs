@@ -42,11 +42,8 @@ fn a_scheduled_swap_to_the_same_model_changes_nothing() {
         mss_run_ok(&prefix, &plain, &refd, &["--workers", "0"]);
         for w in ["0", "2"] {
             let out = dir.path().join(format!("w{w}"));
-            let log = mss_run_ok(&prefix, &swapped, &out, &["--workers", w]);
-            assert!(
-                log.contains("oldroyd-b → oldroyd-b (native state), epoch 1"),
-                "{log}"
-            );
+            mss_run_ok(&prefix, &swapped, &out, &["--workers", w]);
+            assert_eq!(swap_events(&out), vec![native_swap()]);
             assert_same_outputs(&refd, &out, &format!("same-model swap, {w} workers"));
         }
         assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
@@ -64,20 +61,34 @@ fn a_chain_of_swaps_gives_the_same_outputs_in_process_and_through_workers() {
                      [[swap]]\nat = 1.5\nmodel = \"oldroyd-b\"\nlambda = 2.0\ng = 1.5\n";
         let config = scene(dir.path(), "chain", "newtonian", 2.0, swaps);
         let a = dir.path().join("w0");
-        let log = mss_run_ok(&prefix, &config, &a, &["--workers", "0"]);
-        for want in [
-            "newtonian → oldroyd-b (model-neutral state), epoch 1",
-            "oldroyd-b → rolie-poly (model-neutral state), epoch 2",
-            "rolie-poly → oldroyd-b (model-neutral state), epoch 3",
-        ] {
-            assert!(log.contains(want), "{want}: {log}");
-        }
+        mss_run_ok(&prefix, &config, &a, &["--workers", "0"]);
+        let chain = |e: u32, from: &str, to: &str| {
+            (
+                from.to_string(),
+                to.to_string(),
+                "model-neutral".to_string(),
+                e,
+            )
+        };
+        let want = vec![
+            chain(1, "newtonian", "oldroyd-b"),
+            chain(2, "oldroyd-b", "rolie-poly"),
+            chain(3, "rolie-poly", "oldroyd-b"),
+        ];
+        assert_eq!(swap_events(&a), want);
         let b = dir.path().join("w2");
-        let log = mss_run_ok(&prefix, &config, &b, &["--workers", "2"]);
-        assert!(log.contains("micro: in-process newtonian"), "{log}");
-        assert!(
-            log.contains("rolie-poly model, 480 particles, 2 workers"),
-            "{log}"
+        mss_run_ok(&prefix, &config, &b, &["--workers", "2"]);
+        assert_eq!(swap_events(&b), want);
+        let micro =
+            |backend: &str, model: &str, n: usize| (backend.to_string(), model.to_string(), n);
+        assert_eq!(
+            micro_events(&b),
+            vec![
+                micro("in-process", "newtonian", 0),
+                micro("iceoryx2", "oldroyd-b", 2),
+                micro("iceoryx2", "rolie-poly", 2),
+                micro("iceoryx2", "oldroyd-b", 2),
+            ]
         );
         assert_same_outputs(&a, &b, "swap chain: 2 workers vs in-process");
         let s = summary(&b);
@@ -130,8 +141,9 @@ fn workers_start_after_the_executable_was_replaced() {
         std::io::Read::read_to_string(child.stderr.as_mut().unwrap(), &mut err).unwrap();
         let log = std::fs::read_to_string(out.join("run.log")).unwrap_or_default();
         assert!(status.success(), "{err}\n{log}");
-        assert!(
-            log.contains("oldroyd-b → oldroyd-b (native state), epoch 1"),
+        assert_eq!(
+            swap_events(&out),
+            vec![native_swap()],
             "the swap did not happen after the deletion:\n{log}"
         );
         assert_same_outputs(&refd, &out, "executable deleted before a swap");

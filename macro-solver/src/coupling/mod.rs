@@ -43,7 +43,40 @@ pub enum CouplingError {
     /// A worker process died, left, or stopped answering: the run can roll back to its
     /// last checkpoint with fresh workers.
     #[error("{0}")]
-    WorkerLost(String),
+    WorkerLost(Lost),
+}
+
+/// How a worker was lost, as a run records it (RUN_DIR/events.jsonl) and decides on it.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LostHow {
+    /// The process exited with this code.
+    Exited(i32),
+    /// The process was killed by this signal.
+    Signal(i32),
+    /// Its iceoryx2 node is dead or left the run while the process (if ours) is gone.
+    NodeGone,
+    /// No reply within `coupling.step-timeout`.
+    Timeout,
+    /// A message reached fewer workers than the pool has.
+    Undelivered,
+}
+
+/// A lost worker (or workers): how, which (index and pid), and the message for the log.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Lost {
+    /// How it was lost.
+    pub how: LostHow,
+    /// (worker index, pid) of each worker concerned; empty when the pool cannot tell.
+    pub workers: Vec<(usize, u32)>,
+    /// The human-readable account.
+    pub message: String,
+}
+
+impl std::fmt::Display for Lost {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
 }
 
 /// Where a coupling's micro state starts from: the state files of `place` at (`step`,

@@ -1,5 +1,6 @@
 //! The run log: plain timestamped lines in RUN_DIR/run.log, echoed to stderr when no
-//! progress bar owns the terminal.
+//! progress bar owns the terminal, and beside it RUN_DIR/events.jsonl, one JSON record per
+//! line for scripts (its records are the run's: `crate::run::events`).
 
 use std::io::Write;
 use std::path::Path;
@@ -8,36 +9,54 @@ use std::time::Instant;
 /// A run log.
 pub struct Log {
     file: std::fs::File,
+    events: std::fs::File,
     start: Instant,
     echo: bool,
 }
 
+fn open(path: &Path, append: bool) -> anyhow::Result<std::fs::File> {
+    let mut o = std::fs::OpenOptions::new();
+    if append {
+        o.create(true).append(true);
+    } else {
+        o.create(true).write(true).truncate(true);
+    }
+    o.open(path).map_err(|e| {
+        let what = if append { "open" } else { "create" };
+        anyhow::anyhow!("{}: cannot {what}: {e}", path.display())
+    })
+}
+
 impl Log {
-    /// Create RUN_DIR/run.log.
+    /// Create RUN_DIR/run.log and RUN_DIR/events.jsonl.
     pub fn create(dir: &Path, echo: bool) -> anyhow::Result<Log> {
-        let path = dir.join("run.log");
-        let file = std::fs::File::create(&path)
-            .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", path.display()))?;
+        Log::open(dir, echo, false)
+    }
+
+    /// Open both for appending (a resumed run goes on in the same log).
+    pub fn append(dir: &Path, echo: bool) -> anyhow::Result<Log> {
+        Log::open(dir, echo, true)
+    }
+
+    fn open(dir: &Path, echo: bool, append: bool) -> anyhow::Result<Log> {
         Ok(Log {
-            file,
+            file: open(&dir.join("run.log"), append)?,
+            events: open(&dir.join("events.jsonl"), append)?,
             start: Instant::now(),
             echo,
         })
     }
 
-    /// Open RUN_DIR/run.log for appending (a resumed run goes on in the same log).
-    pub fn append(dir: &Path, echo: bool) -> anyhow::Result<Log> {
-        let path = dir.join("run.log");
-        let file = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&path)
-            .map_err(|e| anyhow::anyhow!("{}: cannot open: {e}", path.display()))?;
-        Ok(Log {
-            file,
-            start: Instant::now(),
-            echo,
-        })
+    /// Seconds since this log was opened (the session's clock).
+    pub fn elapsed(&self) -> f64 {
+        self.start.elapsed().as_secs_f64()
+    }
+
+    /// Append one record to events.jsonl, as one line of JSON.
+    pub fn record(&mut self, rec: &impl serde::Serialize) {
+        if let Ok(line) = serde_json::to_string(rec) {
+            let _ = writeln!(self.events, "{line}");
+        }
     }
 
     /// A second writer of this log for another part of the process (the coupling, while

@@ -82,13 +82,21 @@ impl Run {
             time: self.solver.time,
             model: self.params.kind().to_string(),
         });
+        let state = if same { "native" } else { "model-neutral" };
         self.note(format!(
-            "swap ({why}) at step {step} (t = {:.4} τe): {old_kind} → {} ({} state), epoch {epoch}; micro: {}",
+            "swap ({why}) at step {step} (t = {:.4} τe): {old_kind} → {} ({state} state), epoch {epoch}; micro: {}",
             self.solver.time,
             self.params.kind(),
-            if same { "native" } else { "model-neutral" },
             self.coupling.describe()
         ));
+        self.event(events::Event::Swap {
+            reason: why.to_string(),
+            from: old_kind.to_string(),
+            to: self.params.kind().to_string(),
+            state: state.into(),
+            epoch,
+        });
+        self.micro_event();
         self.checkpoint("after the swap")
     }
 
@@ -130,6 +138,8 @@ impl Run {
             self.solver.time,
             self.coupling.describe()
         ));
+        self.event(events::Event::Resized { workers: n });
+        self.micro_event();
         self.write_status("running");
         Ok(())
     }
@@ -190,10 +200,18 @@ impl Run {
             match result {
                 Ok(text) => {
                     self.note(format!("command done: {text}"));
+                    self.event(events::Event::Command {
+                        ok: true,
+                        text: text.clone(),
+                    });
                     req.reply(CommandReply::new(true, step, self.epoch, workers, &text));
                 }
                 Err(why) => {
                     self.note(format!("command refused: {why}"));
+                    self.event(events::Event::Command {
+                        ok: false,
+                        text: why.clone(),
+                    });
                     req.reply(CommandReply::new(false, step, self.epoch, workers, &why));
                 }
             }

@@ -26,7 +26,7 @@ impl Run {
             Err(SolverError::Coupling {
                 cause: CouplingError::WorkerLost(m),
                 step,
-            }) => return Err(Failure::Lost(format!("step {step}: {m}"))),
+            }) => return Err(Failure::Lost(Some(step), m)),
             Err(e) => {
                 // The particles as they were when the step failed, for ParaView: where the
                 // clusters, strings or escaped particles are.
@@ -182,6 +182,10 @@ impl Run {
             detector: v.detector.to_string(),
             step: v.step,
         });
+        self.event(events::Event::Stopped {
+            class: v.class.name().to_string(),
+            message: self.message.clone().unwrap_or_default(),
+        });
         self.write_status("failed");
         self.coupling.shutdown().ok();
         e
@@ -196,7 +200,7 @@ impl Run {
         ));
         let saved = match self.checkpoint(&format!("on {name}")) {
             Ok(()) => format!("checkpoint at step {} written", self.solver.step),
-            Err(Failure::Lost(m) | Failure::Fatal(m, _)) => format!(
+            Err(Failure::Lost(_, Lost { message: m, .. }) | Failure::Fatal(m, _)) => format!(
                 "the final checkpoint failed ({m}); the last one is {}",
                 self.last_ckpt
                     .as_ref()
@@ -213,6 +217,9 @@ impl Run {
         );
         self.log.line(&msg);
         self.message = Some(msg.clone());
+        self.event(events::Event::Interrupted {
+            signal: name.to_string(),
+        });
         self.write_status("interrupted");
         self.coupling.shutdown().ok();
         Interrupted {
@@ -242,7 +249,7 @@ impl Run {
                 });
             match r {
                 Ok(()) => {}
-                Err(Failure::Lost(why)) => self.recover(why)?,
+                Err(Failure::Lost(step, why)) => self.recover(step, why)?,
                 Err(Failure::Fatal(line, e)) => return Err(self.stop(line, e)),
             }
             if self.last_status.elapsed() >= Duration::from_secs(1) {
@@ -315,6 +322,7 @@ impl Run {
             scene: cfg.name().to_string(),
             model: self.coupling.model().to_string(),
             coupling: self.coupling.describe(),
+            workers: self.coupling.workers().len(),
             steps: solver.step,
             time: solver.time,
             dt: cfg.dt,
@@ -386,6 +394,7 @@ impl Run {
                 .unwrap_or_default()
         ));
         self.message = Some("done".into());
+        self.event(events::Event::Finished);
         self.write_status("finished");
         Ok(summary)
     }

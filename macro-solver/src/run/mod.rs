@@ -1,6 +1,7 @@
 //! `mss run` and `mss resume`: a scene from config to run directory.
 //!
-//! RUN_DIR holds the resolved config (config.toml), run.log, summary.json, status.json
+//! RUN_DIR holds the resolved config (config.toml), run.log, events.jsonl (the same
+//! history as typed records: [`events`]), summary.json, status.json
 //! (kept current while the run goes: `mss status`), profiles.csv (cross-channel bins at
 //! output times), centreline.csv (centreline velocity every few steps, with the exact
 //! value where known), fluid.pvd + fluid_NNNNN.vtu (particles at output times),
@@ -18,7 +19,7 @@
 
 use crate::analytic::{Exact, GnSteady, Startup};
 use crate::config::{AnalyticCase, Config, GeometryKind, OnWorkerDeath};
-use crate::coupling::{Coupling, CouplingError, InProcess, Restore};
+use crate::coupling::{Coupling, CouplingError, InProcess, Lost, Restore};
 use crate::geometry::Geometry;
 use crate::output::log::Log;
 use crate::output::profiles::{self, LineBin};
@@ -41,6 +42,7 @@ pub mod checkpoint;
 mod commands;
 pub mod control;
 mod driver;
+pub mod events;
 mod frames;
 pub mod lock;
 mod recovery;
@@ -491,8 +493,9 @@ impl Run {
 
 /// Why a step (or a checkpoint) did not complete.
 enum Failure {
-    /// A worker is gone: roll back and go on with fresh workers.
-    Lost(String),
+    /// A worker is gone (during this step, where known): roll back and go on with fresh
+    /// workers.
+    Lost(Option<u64>, Lost),
     /// Anything else: the run stops (with this log line and error).
     Fatal(String, anyhow::Error),
 }
@@ -505,7 +508,7 @@ impl From<anyhow::Error> for Failure {
 
 fn coupling_failure(e: CouplingError) -> Failure {
     match e {
-        CouplingError::WorkerLost(m) => Failure::Lost(m),
+        CouplingError::WorkerLost(m) => Failure::Lost(None, m),
         e => Failure::from(anyhow::Error::new(e)),
     }
 }
@@ -568,6 +571,40 @@ struct Run {
 }
 
 impl Run {
+    /// Record `event` in events.jsonl at the run's current step and time.
+    fn event(&mut self, event: events::Event) {
+        let rec = events::Record {
+            wall_s: self.log.elapsed(),
+            step: self.solver.step,
+            time: self.solver.time,
+            event,
+        };
+        self.log.record(&rec);
+    }
+
+    /// Say which coupling is in place: run.log's `micro:` line and a `micro` event.
+    fn micro_event(&mut self) {
+        let description = self.coupling.describe();
+        self.log.line(&format!("micro: {description}"));
+        let workers: Vec<(usize, u32)> = self
+            .coupling
+            .workers()
+            .iter()
+            .map(|w| (w.index, w.pid))
+            .collect();
+        let backend = if workers.is_empty() {
+            "in-process"
+        } else {
+            "iceoryx2"
+        };
+        self.event(events::Event::Micro {
+            model: self.coupling.model().to_string(),
+            backend: backend.into(),
+            workers,
+            description,
+        });
+    }
+
     /// The coupling for `params` on `backend` in model epoch `epoch` (from `restore`
     /// where given), for this run's particles, seed, directory and coupling rates.
     fn build(
@@ -754,7 +791,6 @@ fn start(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     ));
     let (commands, session, prefix) = start_commands(&mut log);
     let coupling = coupling(cfg, nf, &opts.backend, out)?;
-    log.line(&format!("micro: {}", coupling.describe()));
     let eta0_p = coupling.eta0();
     let tau_d = coupling.relaxation_times().tau_d;
     write_vtu(&out.join("walls.vtu"), "walls", &geom.wall, vec![])?;
@@ -813,6 +849,11 @@ fn start(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         from_step: 0,
         show_bar,
     });
+    r.event(events::Event::Started {
+        scene: cfg.name().to_string(),
+        resumed: false,
+    });
+    r.micro_event();
     r.log_coupling_notes();
     let first = r
         .derived()
@@ -822,7 +863,7 @@ fn start(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     match first {
         Ok(()) => {}
         Err(Failure::Fatal(line, e)) => return Err(r.stop(line, e)),
-        Err(Failure::Lost(why)) => r.recover(why)?,
+        Err(Failure::Lost(step, why)) => r.recover(step, why)?,
     }
     r.go()
 }
@@ -940,6 +981,11 @@ fn continue_run(run_dir: &Path, opts: &ResumeOptions) -> anyhow::Result<Summary>
         prefix,
         from_step: ms.step,
         show_bar,
+    });
+    (r.solver.step, r.solver.time) = (ms.step, ms.time);
+    r.event(events::Event::Started {
+        scene: cfg.name().to_string(),
+        resumed: true,
     });
     r.restore(ms, &found, true)?;
     r.go()

@@ -57,6 +57,11 @@ impl Run {
             t0.elapsed().as_secs_f64(),
             found.dir.display()
         ));
+        self.event(events::Event::Checkpoint {
+            why: why.to_string(),
+            epoch,
+            dir: found.dir.display().to_string(),
+        });
         self.set_mark(&found);
         self.recoveries_in_a_row = 0;
         self.write_status("running");
@@ -132,8 +137,7 @@ impl Run {
         if let Some(m) = self.last_ckpt.as_mut() {
             m.time = self.solver.time;
         }
-        self.log
-            .line(&format!("micro: {}", self.coupling.describe()));
+        self.micro_event();
         Ok(())
     }
 
@@ -146,7 +150,11 @@ impl Run {
     }
 
     /// A worker died: roll back to the last checkpoint with fresh workers, or give up.
-    pub(super) fn recover(&mut self, why: String) -> anyhow::Result<()> {
+    pub(super) fn recover(&mut self, at: Option<u64>, lost: Lost) -> anyhow::Result<()> {
+        let why = match at {
+            Some(step) => format!("step {step}: {lost}"),
+            None => lost.to_string(),
+        };
         let f = &self.cfg.raw.faults;
         let (policy, max, backoff) = (f.on_worker_death, f.max_recoveries, f.backoff);
         let hand_started = self.external_flag.is_some();
@@ -166,6 +174,10 @@ impl Run {
             );
             self.log.line(&format!("stopped: {msg}"));
             self.message = Some(msg.clone());
+            self.event(events::Event::Stopped {
+                class: "worker-lost".into(),
+                message: msg.clone(),
+            });
             self.write_status("failed");
             self.coupling.shutdown().ok();
             anyhow::bail!("run {} stopped: {msg}", self.cfg.name());
@@ -181,6 +193,10 @@ impl Run {
             );
             self.log.line(&format!("stopped: {msg}"));
             self.message = Some(msg.clone());
+            self.event(events::Event::Stopped {
+                class: "worker-lost".into(),
+                message: msg.clone(),
+            });
             self.write_status("failed");
             self.coupling.shutdown().ok();
             anyhow::bail!("run {} stopped: {msg}", self.cfg.name());
@@ -189,6 +205,15 @@ impl Run {
         self.note(format!(
             "worker lost: {why}; restart {k} of at most {max} in {wait:.2} s from the checkpoint at step {from}"
         ));
+        self.event(events::Event::WorkerLost {
+            how: lost.how.clone(),
+            workers: lost.workers.clone(),
+            message: why.clone(),
+            restart: k,
+            max,
+            wait_s: wait,
+            from_step: from,
+        });
         self.write_status("recovering");
         self.coupling.shutdown().ok();
         std::thread::sleep(Duration::from_secs_f64(wait));
@@ -203,6 +228,7 @@ impl Run {
             "rolled back to step {} (t = {:.4} τe) with fresh workers",
             found.step, self.solver.time
         ));
+        self.event(events::Event::RolledBack);
         self.write_status("running");
         Ok(())
     }

@@ -60,6 +60,8 @@ pub struct Summary {
     pub model: String,
     /// How σ(p) was computed.
     pub coupling: String,
+    /// Micro-worker processes at the end (0: in-process).
+    pub workers: usize,
     /// Steps taken.
     pub steps: u64,
     /// Final time (τe).

@@ -37,7 +37,8 @@ impl IceoryxPool {
                     ..slot.info(i)
                 };
                 ipc::cleanup_dead_nodes(&self.node);
-                return Err(self.lost(format!("{info} {} {at}; {log}", describe_status(status))));
+                let msg = format!("{info} {} {at}; {log}", describe_status(status));
+                return Err(self.lost(how_ended(status), vec![(i, info.pid)], msg));
             }
         }
         if self.last_node_check.elapsed() >= NODE_CHECK {
@@ -59,18 +60,16 @@ impl IceoryxPool {
                             .as_deref()
                             .map(log_tail)
                             .unwrap_or_default();
-                        return Err(
-                            self.lost(format!("{info} {} {at}; {log}", describe_status(status)))
-                        );
+                        let msg = format!("{info} {} {at}; {log}", describe_status(status));
+                        return Err(self.lost(how_ended(status), vec![(i, info.pid)], msg));
                     }
                     let what = if state == Liveness::Dead {
                         "died"
                     } else {
                         "left the run"
                     };
-                    return Err(self.lost(format!(
-                        "{info} {what} {at} (its iceoryx2 node is {state:?})"
-                    )));
+                    let msg = format!("{info} {what} {at} (its iceoryx2 node is {state:?})");
+                    return Err(self.lost(LostHow::NodeGone, vec![(i, info.pid)], msg));
                 }
             }
         }
@@ -89,9 +88,18 @@ impl IceoryxPool {
     }
 
     /// A worker is gone: the pool is unusable, but fresh workers can take over.
-    pub(super) fn lost(&mut self, msg: String) -> CouplingError {
-        self.failed = Some(msg.clone());
-        CouplingError::WorkerLost(msg)
+    pub(super) fn lost(
+        &mut self,
+        how: LostHow,
+        workers: Vec<(usize, u32)>,
+        message: String,
+    ) -> CouplingError {
+        self.failed = Some(message.clone());
+        CouplingError::WorkerLost(Lost {
+            how,
+            workers,
+            message,
+        })
     }
 
     pub(super) fn worker_msgs(&mut self, step: u64) -> Result<(), CouplingError> {
@@ -177,9 +185,15 @@ impl IceoryxPool {
             handle_wait(&self.node, ipc::wait_events(&self.wake_me, TICK, |_| {}))?;
             self.check_children(Some(step))?;
             if start.elapsed() > self.step_timeout {
-                return Err(self.lost(format!(
-                    "{kind:?} at step {step} not acknowledged within the step timeout"
-                )));
+                let who = (0..self.slots.len())
+                    .filter(|&i| acked[i].is_none())
+                    .map(|i| (i, self.slots[i].info(i).pid))
+                    .collect();
+                return Err(self.lost(
+                    LostHow::Timeout,
+                    who,
+                    format!("{kind:?} at step {step} not acknowledged within the step timeout"),
+                ));
             }
         }
     }
@@ -218,5 +232,15 @@ impl IceoryxPool {
             std::thread::sleep(Duration::from_millis(10));
         }
         ipc::cleanup_dead_nodes(&self.node);
+    }
+}
+
+/// How a reaped worker process ended.
+fn how_ended(s: std::process::ExitStatus) -> LostHow {
+    use std::os::unix::process::ExitStatusExt;
+    match (s.code(), s.signal()) {
+        (Some(c), _) => LostHow::Exited(c),
+        (None, Some(sig)) => LostHow::Signal(sig),
+        _ => LostHow::NodeGone,
     }
 }

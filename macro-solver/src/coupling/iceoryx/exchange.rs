@@ -46,11 +46,16 @@ impl IceoryxPool {
             }
             if waited > self.step_timeout {
                 let missing = self.missing();
-                return Err(self.lost(format!(
+                let who = (0..self.slots.len())
+                    .filter(|&i| !self.received[i])
+                    .map(|i| (i, self.slots[i].info(i).pid))
+                    .collect();
+                let msg = format!(
                     "no {what} for step {step} from {} within {:.0} s",
                     missing.join(", "),
                     self.step_timeout.as_secs_f64()
-                )));
+                );
+                return Err(self.lost(LostHow::Timeout, who, msg));
             }
         }
     }
@@ -181,11 +186,12 @@ impl IceoryxPool {
     ) -> Result<(), CouplingError> {
         let delivered = sample.send().map_err(iox("send κ"))?;
         if delivered < self.slots.len() {
-            return Err(self.lost(format!(
+            let msg = format!(
                 "κ of step {} reached {delivered} of {} workers",
                 ctx.step,
                 self.slots.len()
-            )));
+            );
+            return Err(self.lost(LostHow::Undelivered, Vec::new(), msg));
         }
         self.wake_workers.notify().map_err(iox("notify workers"))?;
         Ok(())

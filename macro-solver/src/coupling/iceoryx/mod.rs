@@ -9,7 +9,7 @@
 //! watched through `waitpid` every tick, every worker through iceoryx2's node list, so a
 //! killed worker stops the run within a second with an error that names it and the step.
 
-use super::{Coupling, CouplingError, Restore, check_kappa};
+use super::{Coupling, CouplingError, Lost, LostHow, Restore, check_kappa};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
