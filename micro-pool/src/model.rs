@@ -97,7 +97,7 @@ pub enum MicroError {
     /// A conformation tensor lost positive definiteness (explicit integration past its
     /// stability limit, or an unphysical flow).
     #[error(
-        "{model}: conformation tensor of particle {particle} lost positive definiteness at step {step} (smallest eigenvalue {value:.6e}); reduce Δt or the flow rate"
+        "{model}: conformation tensor of particle {particle} lost positive definiteness at step {step} (smallest eigenvalue {value:.6e}): the step is past the law's stability limit (a smaller Δt helps) or the flow drove the state out of the positive-definite set (a smaller Δt does not; a lower flow rate or another model does)"
     )]
     NotPositiveDefinite {
         /// Model name.

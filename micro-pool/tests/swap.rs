@@ -280,3 +280,60 @@ fn slip_link_to_rolie_poly_under_steady_shear_keeps_the_stress_continuous() {
         "Rolie-Poly {mean} after the swap vs slip-link {s_sl_level}"
     );
 }
+
+/// Slip-link → Rolie-Poly (the committed fit) from ensembles of 20 and 50 chains at
+/// equilibrium, as a swap in the quickstart finds them: the noisy ensemble stress must
+/// land on admissible mode tensors (no mode more degenerate than the imported A, none
+/// below equilibrium stretch), keep the stress's shear part, and stay positive definite
+/// over 2000 steps (10 τe) of slow shear. With the plain τ-weighted split the slowest
+/// mode (c = 2.5) amplified the noise to a near-singular, compressed tensor that the
+/// stretch relaxation drove through zero within tens of steps.
+#[test]
+fn slip_link_to_rolie_poly_lands_on_admissible_modes_and_stays_there() {
+    let rp = micro_pool::models::rolie_poly::slip_link_fit();
+    for chains in [20, 50] {
+        let sl = ModelParams::SlipLink(sl_params(chains));
+        let n = 300;
+        let m = build_model(&sl, 0, n, 11).unwrap();
+        let before = stress(m.as_ref());
+        let mut r = swap(m.as_ref(), &rp, 11);
+        let StatePayload::Conformation(modes) = r.export_state().payload else {
+            panic!("RP state")
+        };
+        let StatePayload::Neutral {
+            modulus,
+            conformation,
+        } = m.export_neutral().payload
+        else {
+            panic!("neutral")
+        };
+        let ModelParams::RoliePoly(fit) = &rp else {
+            panic!("the fit is a Rolie-Poly model")
+        };
+        let g: Real = fit.modes.iter().map(|m| m.g).sum();
+        let nm = fit.modes.len();
+        for p in 0..n {
+            // The conformation of the fit's modulus that holds the slip-link stress.
+            let a = micro_pool::model::neutral_target(&conformation[p], modulus, g).unwrap();
+            let lmin = a.symmetric_eigenvalues().min();
+            for k in 0..nm {
+                let ak = micro_pool::math::sym_from_array(&modes[p * nm + k]);
+                let l = ak.symmetric_eigenvalues().min();
+                assert!(
+                    l >= 0.5 * lmin.min(1.0) - 1e-12,
+                    "{chains}: p {p} k {k}: {l}"
+                );
+                assert!(ak.trace() >= 3.0 - 1e-9, "{chains}: p {p} k {k}: {ak}");
+            }
+        }
+        // The shear stress crosses the swap (the isotropic part may not: a compressed
+        // mode is lifted to equilibrium stretch).
+        for (a, b) in stress(r.as_ref()).iter().zip(&before) {
+            assert!(
+                (a[(0, 1)] - b[(0, 1)]).abs() < 1e-9 * (1.0 + b.abs().max()),
+                "{a} {b}"
+            );
+        }
+        run(r.as_mut(), shear(0.005), 0.005, 0, 2000);
+    }
+}

@@ -150,3 +150,39 @@ fn workers_start_after_the_executable_was_replaced() {
         assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
     })
 }
+
+/// Slip-link → Rolie-Poly (the committed fit) at t = 2 τe in the quickstart with 20 and 50
+/// chains: the run goes on 400 steps past the swap (it lost positive definiteness within
+/// 40 steps when the import amplified the chains' noise into the slowest mode).
+#[test]
+fn a_slip_link_to_rolie_poly_swap_on_the_quickstart_stays_positive_definite() {
+    watchdog("slip-link → rolie-poly", || {
+        let prefix = unique_prefix("swslrp");
+        let dir = TempDir::new("swslrp");
+        let text = std::fs::read_to_string(root().join("configs/quickstart.toml")).unwrap();
+        for chains in [20, 50] {
+            let text = text
+                .replace("end = 60.0", "end = 4.0")
+                .replace("output-interval = 20.0", "output-interval = 2.0")
+                .replace("time = 1500.0", "time = 150.0")
+                .replace("average-from = 40.0", "average-from = 2.0")
+                .replace("chains = 50 ", &format!("chains = {chains} "));
+            let config = dir.path().join(format!("q{chains}.toml"));
+            std::fs::write(
+                &config,
+                format!("{text}\n[[swap]]\nat = 2.0\nmodel = \"rolie-poly\"\n"),
+            )
+            .unwrap();
+            let out = dir.path().join(format!("q{chains}"));
+            mss_run_ok(&prefix, &config, &out, &["--workers", "2"]);
+            let s = swap_events(&out);
+            assert_eq!(s.len(), 1, "{s:?}");
+            assert_eq!(
+                (s[0].0.as_str(), s[0].1.as_str()),
+                ("slip-link", "rolie-poly")
+            );
+            assert_eq!(summary(&out)["steps"], 800);
+        }
+        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+    })
+}

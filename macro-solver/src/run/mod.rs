@@ -582,10 +582,10 @@ impl Run {
         self.log.record(&rec);
     }
 
-    /// Say which coupling is in place: run.log's `micro:` line and a `micro` event.
+    /// Record which coupling is in place (a `micro` event; run.log says it in the line
+    /// of the start, swap, resize or rollback).
     fn micro_event(&mut self) {
         let description = self.coupling.describe();
-        self.log.line(&format!("micro: {description}"));
         let workers: Vec<(usize, u32)> = self
             .coupling
             .workers()
@@ -853,6 +853,7 @@ fn start(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         scene: cfg.name().to_string(),
         resumed: false,
     });
+    r.log.line(&format!("micro: {}", r.coupling.describe()));
     r.micro_event();
     r.log_coupling_notes();
     let first = r

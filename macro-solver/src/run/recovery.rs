@@ -137,6 +137,8 @@ impl Run {
         if let Some(m) = self.last_ckpt.as_mut() {
             m.time = self.solver.time;
         }
+        self.log
+            .line(&format!("micro: {}", self.coupling.describe()));
         self.micro_event();
         Ok(())
     }

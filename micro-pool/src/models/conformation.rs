@@ -56,13 +56,25 @@ impl Law {
     /// The mode tensors A_k of a conformation A of this law's modulus Σ G_k (a neutral
     /// state brought to it by [`crate::model::neutral_target`]).
     ///
-    /// One mode takes A itself. Several modes share the deviation by the mode's share of
-    /// the linear steady state: A_k − I = c_k (A − I) with c_k = τk G0/Σ_j G_j τ_j, so the
-    /// modulus-weighted mean of the A_k is A again (an export after the import gives A
-    /// back) and a state near steady linear flow lands near its own steady state (a slow
-    /// mode carries more of the deviation than a fast one). Where that would make a mode
-    /// tensor lose positive definiteness (strong compression), every mode takes A. The
-    /// non-stretching law first drops the stretch: A ← 3A/tr A.
+    /// One mode takes A itself. Several modes share the deviation D = A − I by the mode's
+    /// share of the linear steady state, A_k = I + c_k D with c_k = τk G0/Σ_j G_j τ_j, so
+    /// that a state near steady linear flow lands near its own steady state (a slow mode
+    /// carries more of the deviation than a fast one) and the stress Σ G_k (A_k − I) is
+    /// A's. A slow mode's c_k > 1 amplifies D, and with it the noise of a stochastic
+    /// source (the slip-link stress of a few tens of chains): the split is admissible only
+    /// where no mode is more degenerate than A (smallest eigenvalue at least half of
+    /// min(λmin(A), 1)) or less stretched (tr A_k ≥ min(tr A, 3)). Otherwise the shares
+    /// move towards 1 (s_k = (1 − w) c_k + w, w the smallest in [0, 1] that is
+    /// admissible, to 1e-3): Σ G_k s_k = G0 for every w, so the stress is still A's;
+    /// at w = 1 every mode takes A.
+    ///
+    /// The stretching law then takes no mode below its equilibrium stretch: a mode with
+    /// tr A_k < 3 is lifted to tr A_k = 3 by adding (3 − tr A_k)/3 I (its deviatoric
+    /// stress kept, its eigenvalues only raised). Below it the law's stretch
+    /// relaxation, 2(1 − √(3/tr A))/τR [A + β (tr A/3)^δ (A − I)], turns negative and
+    /// drives a small eigenvalue through zero, which a slip-link ensemble's noisy trace
+    /// would otherwise set off a few hundred steps after a swap. The non-stretching law
+    /// drops the stretch first: A ← 3A/tr A.
     pub fn split(&self, a: &Mat3) -> Result<Vec<Mat3>, &'static str> {
         if !a.iter().all(|x| x.is_finite()) {
             return Err("not finite");
@@ -70,27 +82,48 @@ impl Law {
         if min_eigenvalue(a) <= 0.0 {
             return Err("not positive definite");
         }
-        let (a, modes, nonstretch) = match self {
+        let (a, modes, stretch) = match self {
             Law::Ucm(_) => return Ok(vec![*a]),
-            Law::RoliePoly(p) => (*a, &p.modes, false),
-            Law::RoliePolyNonstretch(p) => (*a, &p.modes, true),
+            Law::RoliePoly(p) => (*a, &p.modes, true),
+            Law::RoliePolyNonstretch(p) => (a * (3.0 / a.trace()), &p.modes, false),
         };
-        let a = if nonstretch { a * (3.0 / a.trace()) } else { a };
-        if modes.len() == 1 {
-            return Ok(vec![a]);
-        }
         let i = Mat3::identity();
         let g0: Real = modes.iter().map(|m| m.g).sum();
         let eta: Real = modes.iter().map(|m| m.g * m.tau_d).sum();
-        let split: Vec<Mat3> = modes
-            .iter()
-            .map(|m| i + (a - i) * (m.tau_d * g0 / eta))
-            .collect();
-        if split.iter().all(|ak| min_eigenvalue(ak) > 0.0) {
-            Ok(split)
-        } else {
-            Ok(vec![a; modes.len()])
+        let c: Vec<Real> = modes.iter().map(|m| m.tau_d * g0 / eta).collect();
+        let (floor, tr_floor) = (0.5 * min_eigenvalue(&a).min(1.0), a.trace().min(3.0));
+        let at = |w: Real| -> Vec<Mat3> {
+            c.iter()
+                .map(|&ck| i + (a - i) * ((1.0 - w) * ck + w))
+                .collect()
+        };
+        let admissible = |v: &[Mat3]| {
+            v.iter()
+                .all(|ak| min_eigenvalue(ak) >= floor && ak.trace() >= tr_floor - 1e-12)
+        };
+        let mut split = at(0.0);
+        if !admissible(&split) {
+            // Admissible at w = 1 (every mode is A); bisect for the smallest w.
+            let (mut lo, mut hi) = (0.0, 1.0);
+            while hi - lo > 1e-3 {
+                let mid = 0.5 * (lo + hi);
+                if admissible(&at(mid)) {
+                    hi = mid;
+                } else {
+                    lo = mid;
+                }
+            }
+            split = at(hi);
         }
+        if stretch {
+            for ak in &mut split {
+                let tr = ak.trace();
+                if tr < 3.0 {
+                    *ak += i * ((3.0 - tr) / 3.0);
+                }
+            }
+        }
+        Ok(split)
     }
 
     /// Relax mode k over `dt` at fixed κ (κ enters only the non-stretching law).
