@@ -113,3 +113,57 @@ fn errors_name_each_thing_once() {
         );
     }
 }
+
+const QUICK: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/quickstart.toml");
+
+/// A scene too large for the machine or the wire, or with too many steps, is refused
+/// before anything is made, with the numbers; `mss check` prints the memory estimate.
+#[test]
+fn oversized_scenes_are_refused_with_their_numbers() {
+    let mss = |args: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_mss"))
+            .args(args)
+            .output()
+            .unwrap()
+    };
+    let err = |args: &[&str]| {
+        let o = mss(args);
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        String::from_utf8_lossy(&o.stderr).to_string()
+    };
+    let e = err(&["check", QUICK, "--set", "geometry.length=1e8"]);
+    assert!(
+        e.contains("5.600e9 fluid particles; at most 2147483648"),
+        "{e}"
+    );
+    let out = std::env::temp_dir().join(format!("mss-huge-{}", std::process::id()));
+    // 5.6e7 particles of 50 chains: about 2.3 TB.
+    let e = err(&[
+        "run",
+        "--set",
+        "geometry.length=1e6",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        e.contains("the scene needs about 2") && e.contains("GiB (5.600e7 fluid"),
+        "{e}"
+    );
+    assert!(e.contains("and this machine has"), "{e}");
+    assert!(!out.exists(), "a refused run made its directory");
+    let e = err(&["check", QUICK, "--set", "time.dt=1e-12"]);
+    assert!(
+        e.contains(
+            "`time.end` = 60: needs 6.000e13 steps of Δt = 1.0000e-12 τe; a run takes at most 1e9"
+        ),
+        "{e}"
+    );
+    let e = err(&["check", QUICK, "--set", "time.end=1e300"]);
+    assert!(
+        e.contains("`time.end` = 1e300: needs 2.000e302 steps"),
+        "{e}"
+    );
+    let o = mss(&["check", QUICK]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("memory: about 164 MB estimated"), "{text}");
+}

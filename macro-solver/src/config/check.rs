@@ -24,8 +24,18 @@ impl Check<'_> {
         if v.is_finite() && v > 0.0 {
             Ok(())
         } else {
-            Err(self.range(key, format!("{v}"), "must be a finite number > 0"))
+            Err(self.range(key, num(v), "must be a finite number > 0"))
         }
+    }
+}
+
+/// A number as a person reads it in an error: plain, or in exponent form when very large
+/// or very small (never 300 digits).
+pub(super) fn num(v: Real) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e6).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
     }
 }
 
@@ -204,7 +214,92 @@ pub(super) fn check_model_and_time(
             "must be at least one time step",
         ));
     }
+    let steps = (t.end / dt - 1e-9).ceil();
+    if steps > MAX_STEPS as Real {
+        return Err(c.range(
+            "time.end",
+            num(t.end),
+            &format!(
+                "needs {steps:.3e} steps of Δt = {dt:.4e} τe; a run takes at most {MAX_STEPS:.0e} (lower time.end or raise time.dt)"
+            ),
+        ));
+    }
     Ok((limits, dt))
+}
+
+/// The most time steps a run takes (1e9 steps of the quickstart's 3304 particles would
+/// take about 6 days on 2 cores).
+pub const MAX_STEPS: u64 = 1_000_000_000;
+
+/// The most fluid particles a scene has (particle indices cross the wire as u32).
+pub const MAX_PARTICLES: u64 = 1 << 31;
+
+/// The particle count of the geometry, before any particle is made.
+pub(super) fn check_particles(
+    c: &Check,
+    raw: &RawConfig,
+    spacing: Real,
+) -> Result<(), ConfigError> {
+    let fp = Footprint::estimate(raw, spacing);
+    if fp.fluid > MAX_PARTICLES as Real {
+        return Err(c.range(
+            "geometry.length",
+            num(raw.geometry.length),
+            &format!(
+                "with geometry.width = {} at resolution {} the scene has {:.3e} fluid particles; at most {MAX_PARTICLES} are allowed",
+                raw.geometry.width, raw.geometry.resolution, fp.fluid
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// What a scene will hold in memory, estimated from its config before anything is made:
+/// particle counts from the geometry's lattice, bytes from per-particle and per-chain
+/// costs measured on the quickstart (maximum resident size of `mss run --workers 0`:
+/// about 4 kB per SPH particle (fluid or wall) at resolutions 1 and 2, 0.8 kB per
+/// slip-link chain, 16 MB of program).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Footprint {
+    /// Fluid particles.
+    pub fluid: Real,
+    /// Wall particles (an upper estimate: three layers along every wall).
+    pub wall: Real,
+    /// Chains per fluid particle (slip-link and Hookean-dumbbell ensembles; 0 otherwise).
+    pub chains: Real,
+    /// Estimated bytes of the macro and micro processes together.
+    pub bytes: Real,
+}
+
+impl Footprint {
+    /// The estimate for `raw` at particle spacing `spacing`.
+    pub fn estimate(raw: &RawConfig, spacing: Real) -> Footprint {
+        let g = &raw.geometry;
+        let (nx, ny) = (g.length / spacing, g.width / spacing);
+        let (fluid, wall_len) = match g.kind {
+            GeometryKind::Channel => (nx * ny, 2.0 * nx),
+            GeometryKind::Contraction => {
+                let blocked = (g.narrow_length / spacing) * ((g.width - g.narrow_width) / spacing);
+                (
+                    nx * ny - blocked,
+                    2.0 * nx + 2.0 * (g.width - g.narrow_width) / spacing,
+                )
+            }
+        };
+        let wall = 3.0 * wall_len;
+        let chains = match &raw.model {
+            ModelParams::SlipLink(p) => p.chains as Real,
+            ModelParams::HookeanDumbbell(p) => p.chains as Real,
+            _ => 0.0,
+        };
+        let bytes = 16e6 + 4e3 * (fluid + wall) + 800.0 * chains * fluid;
+        Footprint {
+            fluid,
+            wall,
+            chains,
+            bytes,
+        }
+    }
 }
 
 /// Coupling rates, analysis, checkpoints and fault handling.

@@ -11,9 +11,12 @@ use std::path::{Path, PathBuf};
 mod check;
 pub mod overrides;
 use check::{
-    Check, check_analytic, check_geometry, check_model_and_time, check_physics, check_run,
-    check_swaps,
+    Check, check_analytic, check_geometry, check_model_and_time, check_particles, check_physics,
+    check_run, check_swaps,
 };
+pub use check::{Footprint, MAX_PARTICLES, MAX_STEPS};
+
+const GIB: Real = 1024.0 * 1024.0 * 1024.0;
 
 /// The config format version this build reads.
 pub const CONFIG_VERSION: u32 = 1;
@@ -546,6 +549,7 @@ impl Config {
     fn validate(raw: RawConfig, text: &str, file: &str) -> Result<Config, ConfigError> {
         let c = Check { file };
         let spacing = check_geometry(&c, &raw)?;
+        check_particles(&c, &raw, spacing)?;
         let h = check_physics(&c, &raw, spacing)?;
         let (limits, dt) = check_model_and_time(&c, &raw, h)?;
         check_run(&c, &raw, dt)?;
@@ -571,6 +575,47 @@ impl Config {
         let mut c = Config::validate(raw, &self.text, &self.source)?;
         c.raw.name = format!("{}-r{r}", self.raw.name);
         Ok(c)
+    }
+
+    /// What the scene will hold in memory (estimated from the config).
+    pub fn footprint(&self) -> Footprint {
+        Footprint::estimate(&self.raw, self.spacing)
+    }
+
+    /// Refuse a scene whose estimated memory exceeds this machine's (MemTotal of
+    /// /proc/meminfo), with the numbers; where /proc/meminfo cannot be read, nothing is
+    /// refused.
+    pub fn check_memory(&self) -> anyhow::Result<()> {
+        let fp = self.footprint();
+        let total = std::fs::read_to_string("/proc/meminfo").ok().and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("MemTotal:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<Real>().ok())
+                .map(|kb| kb * 1024.0)
+        });
+        if let Some(total) = total
+            && fp.bytes > total
+        {
+            anyhow::bail!(
+                "{}: the scene needs about {:.1} GiB ({:.3e} fluid and about {:.3e} wall particles{}) and this machine has {:.1} GiB; lower geometry.resolution, the geometry's size{}",
+                self.source,
+                fp.bytes / GIB,
+                fp.fluid,
+                fp.wall,
+                if fp.chains > 0.0 {
+                    format!(", {} chains each", fp.chains)
+                } else {
+                    String::new()
+                },
+                total / GIB,
+                if fp.chains > 0.0 {
+                    " or model.chains"
+                } else {
+                    ""
+                }
+            );
+        }
+        Ok(())
     }
 
     /// Number of time steps to reach `time.end`.

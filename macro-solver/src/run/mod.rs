@@ -767,6 +767,7 @@ pub fn run(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
 
 fn start(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     let out = &opts.out;
+    cfg.check_memory()?;
     create_dir(out)?;
     let lock = lock::RunLock::acquire(out)?;
     lock::prepare_fresh(&lock, opts.force)?;

@@ -259,6 +259,7 @@ fn main_inner(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Check { config, sets } => {
             let cfg = Config::load_with(Some(&config), &sets)?;
+            cfg.check_memory()?;
             println!("{}", crate::report::check(&cfg));
         }
         Command::Converge {

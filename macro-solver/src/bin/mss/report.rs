@@ -27,6 +27,11 @@ pub fn check(cfg: &Config) -> String {
         cfg.h,
         2.0 * cfg.h
     );
+    let _ = writeln!(
+        s,
+        "memory: about {:.0} MB estimated for the macro and micro processes together",
+        cfg.footprint().bytes / 1e6
+    );
     let _ = writeln!(s, "time-step limits (SPEC §2.1), τe:");
     let _ = writeln!(s, "  acoustic     0.25 h/c            = {:.4e}", l.acoustic);
     let _ = writeln!(
