@@ -42,6 +42,7 @@ pub const FIELDS: [&str; 18] = [
     "coarse",
 ];
 const NF: usize = FIELDS.len();
+const P_TOT: usize = 3;
 
 /// Derived per-particle values at one time.
 pub struct Derived {
@@ -49,6 +50,10 @@ pub struct Derived {
     pub f: Vec<[Real; NF]>,
     /// n(s/L) per particle.
     pub n_s: Vec<[Real; NS_BINS]>,
+    /// P and ρ per particle, for P(tot) at a line point (see [`Analysis::sample`]).
+    pub p_rho: Vec<[Real; 2]>,
+    /// The body force F_x of P(tot) = P − ρ F_x x.
+    pub force_x: Real,
 }
 
 pub use micro_pool::math::orientation;
@@ -102,7 +107,13 @@ pub fn derive(solver: &Solver, diag: &[Diagnostics], tau_d: Real, force_x: Real)
         ];
         n_s[i] = dg.n_s;
     }
-    Derived { f, n_s }
+    let p_rho = (0..n).map(|i| [solver.p[i], solver.rho[i]]).collect();
+    Derived {
+        f,
+        n_s,
+        p_rho,
+        force_x,
+    }
 }
 
 /// Mean and standard error of a series by block averaging.
@@ -219,7 +230,20 @@ impl Analysis {
         self.flow.push(flow_rate);
         for (_, pts, acc) in &mut self.lines {
             let vals = solver.interpolate(pts, &d.f);
-            acc.push(vals.into_iter().map(|(_, v)| v).collect());
+            // P(tot) = P − ρ F_x x is not periodic in x: near the seam the kernel reaches
+            // particles of the other end, whose own P(tot) carries x ∓ Lx. So at a line
+            // point it is P − ρ F_x x of the interpolated P and ρ at the point's own x.
+            let prho = solver.interpolate(pts, &d.p_rho);
+            acc.push(
+                vals.into_iter()
+                    .zip(prho)
+                    .zip(pts.iter())
+                    .map(|(((_, mut v), (_, pr)), q)| {
+                        v[P_TOT] = pr[0] - pr[1] * d.force_x * q.x;
+                        v
+                    })
+                    .collect(),
+            );
         }
         let lx = solver.geom.lx;
         for p in &mut self.probes {

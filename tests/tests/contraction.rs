@@ -73,6 +73,28 @@ fn newtonian_contraction_is_steady_and_symmetric() {
     assert!(imb.abs() < 0.01, "momentum imbalance {imb}");
     let rho = s["mean_density"].as_f64().unwrap();
     assert!((rho - 1.0).abs() < 1e-3, "mean density {rho}");
+    // P(tot) = P − ρ F x along the centreline is smooth up to the periodic seam: the step
+    // from the last point to its neighbour is like the next one (about −4e-5 per b here);
+    // sampled from the particles' own P(tot), the kernel mixed in the other end's values
+    // (ρ F Lx = 0.06 apart) and the last point jumped by ~1e-2.
+    let csv = std::fs::read_to_string(dir.join("run/avg_line_y0.csv")).unwrap();
+    let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let col = head.iter().position(|h| *h == "p_tot").unwrap();
+    let p: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').nth(col).unwrap().parse().unwrap())
+        .collect();
+    let n = p.len();
+    for (edge, next, what) in [
+        (p[1] - p[0], p[2] - p[1], "x = −Lx/2"),
+        (p[n - 1] - p[n - 2], p[n - 2] - p[n - 3], "x = +Lx/2"),
+    ] {
+        assert!(
+            edge.abs() < 3.0 * next.abs() + 1e-4,
+            "P(tot) jumps at the seam ({what}): {edge:e} against {next:e}"
+        );
+    }
 }
 
 /// Issue 5: a short coupled slip-link run of the paper's scene through two iceoryx2
