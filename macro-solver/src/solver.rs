@@ -254,6 +254,35 @@ pub struct Solver {
     shift: Vec<Vec2>,
     lap: Vec<Vec2>,
     lap_norm: Vec<Real>,
+    /// Wall seconds spent in each stage of [`Solver::step`] since the solver was made.
+    pub times: StageTimes,
+}
+
+/// Wall seconds of each stage of the steps taken (what LAMMPS prints after a run).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct StageTimes {
+    /// Neighbour search, summation density, EOS, the density and clustering checks.
+    pub density: Real,
+    /// Wall velocities.
+    pub walls: Real,
+    /// Velocity gradient κ (and writing it to the wire).
+    pub gradient: Real,
+    /// Waiting for the micro model: the coupling's exchange, less the viscous Laplacian
+    /// that runs while the workers compute.
+    pub micro: Real,
+    /// Stress divergence and the overlapped viscous Laplacian.
+    pub stress: Real,
+    /// Velocity and position update, shifting.
+    pub motion: Real,
+    /// The checks of the new fields.
+    pub checks: Real,
+}
+
+impl StageTimes {
+    /// The SPH stages together (everything but the micro wait).
+    pub fn sph(&self) -> Real {
+        self.density + self.walls + self.gradient + self.stress + self.motion + self.checks
+    }
 }
 
 impl Solver {
@@ -296,6 +325,7 @@ impl Solver {
             nb_mirror: Neighbours::default(),
             msph: Msph::default(),
             msph_mirror: Msph::default(),
+            times: StageTimes::default(),
             vel_all: vec![[0.0; 2]; nf + nw],
             t_all: vec![[0.0; 3]; nf + nw],
             grad_t: vec![[(0.0, Vec2::zeros()); 3]; nf],
@@ -341,14 +371,28 @@ impl Solver {
     pub fn step(&mut self, coupling: &mut dyn Coupling) -> Result<StepInfo, SolverError> {
         let prm = self.params.clone();
         let (step, time) = (self.step, self.time);
+        let mut clock = std::time::Instant::now();
+        let mut lap = |t: &mut Real| {
+            let now = std::time::Instant::now();
+            *t += (now - clock).as_secs_f64();
+            clock = now;
+        };
         let density = self.neighbours_and_density(&prm, step, time)?;
+        lap(&mut self.times.density);
         let mut fallbacks = self.wall_velocity(&prm);
+        lap(&mut self.times.walls);
         let (gradient_fallbacks, wired) = self.velocity_gradient(&prm, coupling, step)?;
+        lap(&mut self.times.gradient);
         fallbacks += gradient_fallbacks;
-        self.stress(&prm, coupling, wired)?;
+        let micro = self.stress(&prm, coupling, wired)?;
+        lap(&mut self.times.stress);
+        self.times.stress -= micro;
+        self.times.micro += micro;
         self.move_particles(&prm);
+        lap(&mut self.times.motion);
         let dt = prm.dt;
         self.check_fields(step + 1, time + dt)?;
+        lap(&mut self.times.checks);
         self.step += 1;
         self.time = time + dt;
         Ok(StepInfo {
@@ -559,13 +603,14 @@ impl Solver {
     }
 
     /// The micro stress under κ_n (the Morris Laplacian meanwhile), the total stress of
-    /// eq 12, the wall stress from the mirror points and the stress divergence.
+    /// eq 12, the wall stress from the mirror points and the stress divergence. Returns the
+    /// seconds spent waiting for the micro model (the exchange less the Laplacian).
     fn stress(
         &mut self,
         prm: &Params,
         coupling: &mut dyn Coupling,
         wired: bool,
-    ) -> Result<(), SolverError> {
+    ) -> Result<Real, SolverError> {
         let nf = self.x.len();
         let (step, time) = (self.step, self.time);
         let ctx = StepCtx {
@@ -583,13 +628,17 @@ impl Solver {
             &self.lap_norm,
             &mut self.lap,
         );
+        let mut overlapped = 0.0;
         let mut laplacian = || {
             if morris_lap {
+                let t0 = std::time::Instant::now();
                 lap.par_iter_mut()
                     .enumerate()
                     .for_each(|(i, l)| *l = morris::laplacian(i, nb, vol, vel) * norm[i]);
+                overlapped += t0.elapsed().as_secs_f64();
             }
         };
+        let exchange = std::time::Instant::now();
         if wired {
             // SAFETY: the loop above wrote the 4 words of each of the nf particles into the
             // slice `kappa_wire` returned (its length was checked to be 4 nf).
@@ -600,6 +649,7 @@ impl Solver {
             coupling.step_overlapped(&ctx, &self.kappa, &mut self.sigma_p, &mut laplacian)
         }
         .map_err(|cause| SolverError::Coupling { step, cause })?;
+        let micro = (exchange.elapsed().as_secs_f64() - overlapped).max(0.0);
         let scale = (1.0 - prm.c2) / self.eta0_p;
         let (sp, kap, pr) = (&self.sigma_p, &self.kappa, &self.p);
         self.sigma
@@ -635,7 +685,7 @@ impl Solver {
         );
         self.msph
             .solve(&self.nb, &self.vol, &self.t_all, true, &mut self.grad_t);
-        Ok(())
+        Ok(micro)
     }
 
     /// Momentum, positions (XSPH, shifting) and the periodic wrap.

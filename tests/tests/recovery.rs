@@ -181,7 +181,17 @@ fn killed_macro_resumes_with_another_pool_size() {
         std::fs::write(&cfg2, text2).unwrap();
         ok(
             &run_watched(
-                &mut mss_run(&prefix, &cfg2, &other, &["--workers", "0"]),
+                &mut mss_run(
+                    &prefix,
+                    &cfg2,
+                    &other,
+                    &[
+                        "--workers",
+                        "0",
+                        "--set",
+                        "checkpoint.keep-after-finish=true",
+                    ],
+                ),
                 "other",
             ),
             "the other run",

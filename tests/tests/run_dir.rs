@@ -102,6 +102,27 @@ fn a_live_run_directory_is_refused_and_a_finished_one_needs_force() {
             "the test needs fewer frames in the second run"
         );
         assert_eq!(on_disk, listed, "frames of the earlier run stayed behind");
+        // A finished run keeps no checkpoints (by default), logs a row of global
+        // quantities at every output time and where the session's time went.
+        assert!(
+            !out.join("checkpoints").exists(),
+            "a finished run kept checkpoints"
+        );
+        let rows = log.lines().filter(|l| l.contains("] output: t = ")).count();
+        assert_eq!(rows, listed, "one output row per frame:\n{log}");
+        assert!(log.contains("timing of this session: "), "{log}");
+        let t = &summary(&out)["timing"];
+        let part = |k: &str| t[k].as_f64().unwrap();
+        let parts = [
+            "sph_seconds",
+            "micro_seconds",
+            "output_seconds",
+            "checkpoint_seconds",
+        ];
+        assert!(parts.iter().all(|k| part(k) >= 0.0), "{t}");
+        let sum: f64 = parts.iter().map(|k| part(k)).sum::<f64>() + part("other_seconds");
+        assert!((sum - part("session_seconds")).abs() < 1e-9, "{t}");
+        assert!(part("other_seconds") < 0.5 * part("session_seconds"), "{t}");
         assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
     })
 }

@@ -114,6 +114,9 @@ pub struct CheckpointConfig {
     pub every_steps: Option<u64>,
     /// A checkpoint after this many minutes of wall time since the last one (0: off).
     pub every_minutes: Real,
+    /// Keep the checkpoints of a run that finished (by default they are removed: a
+    /// finished run is not resumed, and they served only its rollbacks and resumes).
+    pub keep_after_finish: bool,
 }
 
 impl Default for CheckpointConfig {
@@ -121,6 +124,7 @@ impl Default for CheckpointConfig {
         CheckpointConfig {
             every_steps: None,
             every_minutes: 10.0,
+            keep_after_finish: false,
         }
     }
 }

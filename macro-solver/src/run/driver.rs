@@ -64,9 +64,11 @@ impl Run {
         }
         let interval = self.cfg.raw.time.output_interval;
         let dt = self.cfg.dt;
+        let t_out = Instant::now();
         if self.solver.time >= self.acc.next_out - 0.5 * dt || self.solver.step == self.steps {
             let derived = self.derived()?;
             self.write_output(&derived)?;
+            self.log_output_row(&derived);
             self.note_policy();
             while self.acc.next_out <= self.solver.time + 0.5 * dt {
                 self.acc.next_out += interval;
@@ -86,9 +88,44 @@ impl Run {
                 a.sample(solver, &derived, q);
             }
         }
+        self.output_seconds += t_out.elapsed().as_secs_f64();
         self.progress
             .update(self.solver.step, self.solver.time, &mut self.log);
         Ok(())
+    }
+
+    /// One row of run.log's table of global quantities at an output time.
+    pub(super) fn log_output_row(&mut self, d: &crate::analysis::Derived) {
+        let s = &self.solver;
+        let nf = s.fluid_count();
+        let q = profiles::flow_rate((0..nf).map(|i| s.volume(i)), &s.v, s.geom.lx);
+        let dmax = s.rho.iter().map(|r| (r - 1.0).abs()).fold(0.0, Real::max);
+        let wi = crate::analysis::FIELDS
+            .iter()
+            .position(|f| *f == "wi_s")
+            .map_or(0.0, |k| d.f.iter().map(|f| f[k]).fold(0.0, Real::max));
+        let ke = 0.5 * s.mass * s.v.iter().map(|v| v.norm_squared()).sum::<Real>();
+        self.log.line(&format!(
+            "output: t = {:10.3} τe   Q = {q:11.4e} b²/τe   max |ρ−1| = {dmax:9.3e}   max Wi(s) = {wi:8.3}   E_kin = {ke:11.4e} ρ0 b⁴/τe²",
+            s.time
+        ));
+    }
+
+    /// This session's timing so far.
+    pub(super) fn timing(&self) -> summary::Timing {
+        let sph = self.solver.times;
+        let session = self.session_start.elapsed().as_secs_f64();
+        let known = sph.sph() + sph.micro + self.output_seconds + self.checkpoint_seconds;
+        summary::Timing {
+            startup_seconds: (self.log.elapsed() - session).max(0.0),
+            session_seconds: session,
+            sph,
+            sph_seconds: sph.sph(),
+            micro_seconds: sph.micro,
+            output_seconds: self.output_seconds,
+            checkpoint_seconds: self.checkpoint_seconds,
+            other_seconds: session - known,
+        }
     }
 
     pub(super) fn wall_seconds(&self) -> Real {
@@ -264,6 +301,7 @@ impl Run {
         self.progress.finish();
         let wall = self.wall_seconds();
         self.coupling.shutdown()?;
+        let t_finish = Instant::now();
         let cfg = &self.cfg;
         let out = &self.out;
         let exact = self.exact.as_ref();
@@ -323,6 +361,14 @@ impl Run {
             model: self.coupling.model().to_string(),
             coupling: self.coupling.describe(),
             workers: self.coupling.workers().len(),
+            timing: {
+                // The centreline series and the time averages written above are outputs.
+                let mut t = self.timing();
+                let f = t_finish.elapsed().as_secs_f64();
+                t.output_seconds += f;
+                t.other_seconds -= f;
+                t
+            },
             steps: solver.step,
             time: solver.time,
             dt: cfg.dt,
@@ -393,6 +439,19 @@ impl Run {
                 .map(|e| format!(", l2 error {e:.4}"))
                 .unwrap_or_default()
         ));
+        for l in summary.timing.table() {
+            self.log.line(&l);
+        }
+        if !cfg.raw.checkpoint.keep_after_finish {
+            let dir = out.join("checkpoints");
+            if std::fs::remove_dir_all(&dir).is_ok() {
+                self.last_ckpt = None;
+                self.log.line(&format!(
+                    "{} removed: the run is finished (checkpoint.keep-after-finish = true keeps them)",
+                    dir.display()
+                ));
+            }
+        }
         self.message = Some("done".into());
         self.event(events::Event::Finished);
         self.write_status("finished");

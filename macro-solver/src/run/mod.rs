@@ -487,6 +487,8 @@ impl Run {
             last_status: Instant::now(),
             message: None,
             failure: None,
+            output_seconds: 0.0,
+            checkpoint_seconds: 0.0,
         }
     }
 }
@@ -568,6 +570,10 @@ struct Run {
     message: Option<String>,
     /// The class of the error that stopped the run.
     failure: Option<status::FailureStatus>,
+    /// Wall seconds of this session in outputs (frames, CSV, samples of the averages).
+    output_seconds: Real,
+    /// Wall seconds of this session writing checkpoints.
+    checkpoint_seconds: Real,
 }
 
 impl Run {
@@ -857,9 +863,13 @@ fn start(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     r.log.line(&format!("micro: {}", r.coupling.describe()));
     r.micro_event();
     r.log_coupling_notes();
-    let first = r
-        .derived()
-        .and_then(|d| r.write_output(&d).map_err(Failure::from));
+    let t_out = Instant::now();
+    let first = r.derived().and_then(|d| {
+        r.write_output(&d).map_err(Failure::from)?;
+        r.log_output_row(&d);
+        Ok(())
+    });
+    r.output_seconds += t_out.elapsed().as_secs_f64();
     // The checkpoint at step 0 is where a run rolls back to before its first periodic one.
     let first = first.and_then(|()| r.checkpoint("start"));
     match first {

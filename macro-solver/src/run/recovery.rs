@@ -51,6 +51,7 @@ impl Run {
         let ms = self.macro_state()?;
         let found =
             checkpoint::write(&self.out, self.coupling.as_mut(), ms).map_err(write_failure)?;
+        self.checkpoint_seconds += t0.elapsed().as_secs_f64();
         self.log.line(&format!(
             "checkpoint ({why}) at step {step} (t = {:.4} τe, epoch {epoch}) in {:.2} s: {}",
             self.solver.time,

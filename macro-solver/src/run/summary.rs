@@ -62,6 +62,8 @@ pub struct Summary {
     pub coupling: String,
     /// Micro-worker processes at the end (0: in-process).
     pub workers: usize,
+    /// Where this session's wall time went.
+    pub timing: Timing,
     /// Steps taken.
     pub steps: u64,
     /// Final time (τe).
@@ -144,4 +146,55 @@ pub struct Summary {
     pub recoveries: u32,
     /// Provenance.
     pub provenance: Provenance,
+}
+
+/// Where a session's wall time went (the session that finished the run: a resumed run
+/// counts from its resume).
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct Timing {
+    /// Wall seconds before the first step of the session: the scene, the micro model
+    /// (equilibration) and its workers, or the checkpoint a resume reads.
+    pub startup_seconds: Real,
+    /// Wall seconds of the session, from its start to the summary (the figures drawn
+    /// after it are not counted).
+    pub session_seconds: Real,
+    /// Each stage of the steps (`micro` is the wait for the micro model, the others are
+    /// the SPH stages).
+    pub sph: crate::solver::StageTimes,
+    /// The SPH stages together.
+    pub sph_seconds: Real,
+    /// Waiting for the micro model (in-process: computing it).
+    pub micro_seconds: Real,
+    /// Outputs: frames, CSV files, samples of the time averages.
+    pub output_seconds: Real,
+    /// Writing checkpoints.
+    pub checkpoint_seconds: Real,
+    /// The rest of the session: swaps, resizes, rollbacks, status files, progress.
+    pub other_seconds: Real,
+}
+
+impl Timing {
+    /// run.log's table of the timing, one line per entry, with shares of the session.
+    pub fn table(&self) -> Vec<String> {
+        let t = self.session_seconds.max(1e-12);
+        let row = |name: &str, s: Real| format!("  {name:<28} {s:10.2} s {:6.1} %", 100.0 * s / t);
+        let p = &self.sph;
+        vec![
+            format!(
+                "timing of this session: {:.2} s of steps after {:.2} s of start-up",
+                self.session_seconds, self.startup_seconds
+            ),
+            row("SPH, all stages", self.sph_seconds),
+            row("  neighbours and density", p.density),
+            row("  wall velocities", p.walls),
+            row("  velocity gradient", p.gradient),
+            row("  stress divergence", p.stress),
+            row("  motion and shifting", p.motion),
+            row("  field checks", p.checks),
+            row("micro model (wait)", self.micro_seconds),
+            row("outputs", self.output_seconds),
+            row("checkpoints", self.checkpoint_seconds),
+            row("other (swaps, status, ...)", self.other_seconds),
+        ]
+    }
 }
