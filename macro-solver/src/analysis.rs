@@ -14,6 +14,7 @@
 //!   do not understate the error; with fewer than 10 samples one block per sample).
 //! - Maps: particle values binned on a grid of 1 b cells, averaged over the window.
 
+use crate::output::units;
 use crate::solver::Solver;
 use micro_pool::math::{Mat3, Real, Vec2};
 use protocol::{Diagnostics, NS_BINS};
@@ -26,19 +27,19 @@ pub const FIELDS: [&str; 18] = [
     "vy",
     "p",
     "p_tot",
-    "sxx",
-    "sxy",
-    "syy",
+    "sigma_xx",
+    "sigma_xy",
+    "sigma_yy",
     "gamma_dot",
     "wi_s",
     "wi_e",
     "z",
-    "s_xx",
-    "s_yy",
-    "s_zz",
-    "s_xy",
-    "s_xz",
-    "s_yz",
+    "orient_xx",
+    "orient_yy",
+    "orient_zz",
+    "orient_xy",
+    "orient_xz",
+    "orient_yz",
     "coarse",
 ];
 const NF: usize = FIELDS.len();
@@ -323,9 +324,9 @@ impl Analysis {
                     z: field("z"),
                     wi_s: field("wi_s"),
                     wi_e: field("wi_e"),
-                    s_xx: field("s_xx"),
-                    s_yy: field("s_yy"),
-                    s_xy: field("s_xy"),
+                    s_xx: field("orient_xx"),
+                    s_yy: field("orient_yy"),
+                    s_xy: field("orient_xy"),
                     lambda_max: (lmax, mean_se(&lam).1),
                     theta: (theta, mean_se(&th).1),
                     n_s,
@@ -339,12 +340,12 @@ impl Analysis {
         for (y, pts, acc) in &self.lines {
             let name = format!("avg_line_y{}.csv", fmt_y(*y));
             let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join(&name))?);
-            let mut head = String::from("x,y");
+            let mut names = vec!["x".to_string(), "y".to_string()];
             for n in FIELDS {
-                head.push_str(&format!(",{n},{n}_se"));
+                names.extend([n.to_string(), format!("{n}_se")]);
             }
-            head.push_str(",psd,psd_angle,lambda_max,theta");
-            writeln!(f, "{head}")?;
+            names.extend(["psd", "psd_angle", "lambda_max", "theta"].map(String::from));
+            writeln!(f, "{}", units::header(names.iter().map(String::as_str)))?;
             for (k, q) in pts.iter().enumerate() {
                 let mut row = format!("{:.6},{:.6}", q.x, q.y);
                 let mut mean = [0.0; NF];
@@ -365,7 +366,11 @@ impl Analysis {
         let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("probes.csv"))?);
         writeln!(
             f,
-            "x,y,particles,samples,vx,vx_se,z,z_se,wi_s,wi_s_se,wi_e,wi_e_se,s_xx,s_xx_se,s_yy,s_yy_se,s_xy,s_xy_se,lambda_max,lambda_max_se,theta,theta_se"
+            "{}",
+            units::header(
+                "x,y,particles,samples,vx,vx_se,z,z_se,wi_s,wi_s_se,wi_e,wi_e_se,orient_xx,orient_xx_se,orient_yy,orient_yy_se,orient_xy,orient_xy_se,lambda_max,lambda_max_se,theta,theta_se"
+                    .split(',')
+            )
         )?;
         for p in &table {
             let pair = |v: (Real, Real)| format!("{:.6e},{:.3e}", v.0, v.1);
@@ -388,7 +393,7 @@ impl Analysis {
             )?;
         }
         let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("probe_ns.csv"))?);
-        writeln!(f, "x,y,s_over_l,n,n_se")?;
+        writeln!(f, "{}", units::header(["x", "y", "s_over_l", "n", "n_se"]))?;
         for p in &table {
             for (b, (n, se)) in p.n_s.iter().enumerate() {
                 writeln!(
@@ -405,8 +410,13 @@ impl Analysis {
         let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("fields_avg.csv"))?);
         writeln!(
             f,
-            "x,y,count,{},psd,psd_angle,lambda_max,theta",
-            FIELDS.join(",")
+            "{}",
+            units::header(["x", "y", "count"].into_iter().chain(FIELDS).chain([
+                "psd",
+                "psd_angle",
+                "lambda_max",
+                "theta"
+            ]))
         )?;
         let (mut pts, mut cols) = (Vec::new(), vec![Vec::new(); NF + 4]);
         for cy in 0..g.ny {

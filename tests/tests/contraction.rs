@@ -47,7 +47,7 @@ fn newtonian_contraction_is_steady_and_symmetric() {
     let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     assert_eq!(
         head,
-        ["time", "vx", "flow_rate"],
+        ["time[tau_e]", "vx[b/tau_e]", "flow_rate[b^2/tau_e]"],
         "no exact column without an exact solution"
     );
     let rows: Vec<(f64, f64)> = csv
@@ -79,7 +79,7 @@ fn newtonian_contraction_is_steady_and_symmetric() {
     // (ρ F Lx = 0.06 apart) and the last point jumped by ~1e-2.
     let csv = std::fs::read_to_string(dir.join("run/avg_line_y0.csv")).unwrap();
     let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
-    let col = head.iter().position(|h| *h == "p_tot").unwrap();
+    let col = head.iter().position(|h| *h == "p_tot[eta0/tau_e]").unwrap();
     let p: Vec<f64> = csv
         .lines()
         .skip(1)

@@ -17,7 +17,8 @@ pub struct Table {
 }
 
 impl Table {
-    /// Read a CSV with a header line; non-numeric cells read as NaN.
+    /// Read a CSV with a header line; non-numeric cells read as NaN. Columns are named by
+    /// the header's bare names (`vx[b/tau_e]` is `vx`: [`super::units::base`]).
     pub fn read(path: &Path) -> anyhow::Result<Table> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
@@ -26,7 +27,7 @@ impl Table {
             .next()
             .unwrap_or("")
             .split(',')
-            .map(str::to_string)
+            .map(|h| super::units::base(h).to_string())
             .collect();
         let mut cols: HashMap<String, Vec<f64>> =
             head.iter().map(|h| (h.clone(), Vec::new())).collect();

@@ -4,4 +4,5 @@ pub mod figures;
 pub mod log;
 pub mod plot;
 pub mod profiles;
+pub mod units;
 pub mod vtk;

@@ -60,12 +60,15 @@ pub fn bin(
 }
 
 /// Header of profiles.csv; `vx_exact` only for a scene with an analytic solution.
-pub fn header(exact: bool) -> &'static str {
-    if exact {
-        "time,y,count,vx,vx_exact,sxy,n1,rho"
+pub fn header(exact: bool) -> String {
+    let names: &[&str] = if exact {
+        &[
+            "time", "y", "count", "vx", "vx_exact", "sigma_xy", "n1", "rho",
+        ]
     } else {
-        "time,y,count,vx,sxy,n1,rho"
-    }
+        &["time", "y", "count", "vx", "sigma_xy", "n1", "rho"]
+    };
+    super::units::header(names.iter().copied())
 }
 
 /// Append one output time's bins (with `vx_exact` where the scene has it).
@@ -108,7 +111,11 @@ pub struct LineBin {
 }
 
 /// Header of a line-sample CSV.
-pub const LINE_HEADER: &str = "time,x,weight,vx,p,p_tot,sxy,n1,psd";
+pub fn line_header() -> String {
+    super::units::header([
+        "time", "x", "weight", "vx", "p", "p_tot", "sigma_xy", "n1", "psd",
+    ])
+}
 
 /// Sample points along y = `y0`, one per spacing over [−lx/2, lx/2).
 pub fn line_points(y0: Real, lx: Real, spacing: Real) -> Vec<Vec2> {

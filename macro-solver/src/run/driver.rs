@@ -316,11 +316,15 @@ impl Run {
             centre.iter().skip(1).map(|c| c.2).sum::<Real>() / (centre.len() - 1).max(1) as Real;
         let mut cl = std::io::BufWriter::new(std::fs::File::create(out.join("centreline.csv"))?);
         // `vx_exact` only for a scene with an analytic solution.
-        let head = if exact.is_some() {
-            "time,vx,vx_exact,flow_rate"
-        } else {
-            "time,vx,flow_rate"
-        };
+        let head = crate::output::units::header(
+            if exact.is_some() {
+                &["time", "vx", "vx_exact", "flow_rate"][..]
+            } else {
+                &["time", "vx", "flow_rate"][..]
+            }
+            .iter()
+            .copied(),
+        );
         writeln!(cl, "{head}")?;
         for &(t, v, _, q) in centre {
             let ex = exact

@@ -683,12 +683,12 @@ fn open_outputs(
     Ok((
         open(
             "profiles.csv",
-            profiles::header(exact),
+            &profiles::header(exact),
             acc.map(|a| a.profiles_len),
         )?,
         open(
             "line_y0.csv",
-            profiles::LINE_HEADER,
+            &profiles::line_header(),
             acc.map(|a| a.line_len),
         )?,
     ))
@@ -801,7 +801,7 @@ fn start(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
     let eta0_p = coupling.eta0();
     let tau_d = coupling.relaxation_times().tau_d;
     write_vtu(&out.join("walls.vtu"), "walls", &geom.wall, vec![])?;
-    let walls_csv: String = std::iter::once("x,y".to_string())
+    let walls_csv: String = std::iter::once(crate::output::units::header(["x", "y"]))
         .chain(geom.wall.iter().map(|w| format!("{},{}", w.x, w.y)))
         .collect::<Vec<_>>()
         .join("\n");
