@@ -335,7 +335,7 @@ impl Analysis {
             .collect()
     }
 
-    /// Write avg_line_y*.csv, probes.csv, probe_ns.csv, fields_avg.csv and fields_avg.vtu.
+    /// Write avg_line_y*.csv, probes.csv, probe_ns.csv, fields_avg.csv and fields_avg.vti.
     pub fn write(&self, dir: &Path) -> anyhow::Result<(Vec<ProbeResult>, Vec<Extreme>)> {
         for (y, pts, acc) in &self.lines {
             let name = format!("avg_line_y{}.csv", fmt_y(*y));
@@ -475,22 +475,45 @@ impl Analysis {
                 });
             }
         }
-        let mut fields: Vec<crate::output::vtk::Field> = Vec::new();
+        // The same averages on the whole grid as an image ParaView can contour: NaN in
+        // a cell no particle visited (walls, the corners of the contraction), `count` 0.
         let names: Vec<&'static str> = FIELDS
             .iter()
             .copied()
             .chain(["psd", "psd_angle", "lambda_max", "theta"])
             .collect();
-        for (k, name) in names.into_iter().enumerate() {
-            fields.push(crate::output::vtk::Field::Scalar(
-                name,
-                std::mem::take(&mut cols[k]),
-            ));
+        let mut full = vec![Vec::with_capacity(g.nx * g.ny); names.len()];
+        for c in 0..g.nx * g.ny {
+            let n = g.count[c];
+            let m: [Real; NF] = std::array::from_fn(|k| {
+                if n == 0 {
+                    Real::NAN
+                } else {
+                    g.sum[c][k] / n as Real
+                }
+            });
+            let (psd, ang) = principal(&[m[4], m[5], m[6]]);
+            let (l, t) = orientation(&[m[11], m[12], m[13], m[14], m[15], m[16]]);
+            for (k, v) in m.into_iter().chain([psd, ang, l, t]).enumerate() {
+                full[k].push(if n == 0 { Real::NAN } else { v });
+            }
         }
-        crate::output::vtk::write_vtu(
-            &dir.join("fields_avg.vtu"),
+        let mut fields = vec![crate::output::vtk::Field::Scalar(
+            "count",
+            g.count.iter().map(|&n| n as Real).collect(),
+        )];
+        for (name, v) in names.into_iter().zip(full) {
+            fields.push(crate::output::vtk::Field::Scalar(name, v));
+        }
+        crate::output::vtk::write_vti(
+            &dir.join("fields_avg.vti"),
             "time-averaged fields",
-            &pts,
+            &crate::output::vtk::Grid {
+                origin: g.x0,
+                nx: g.nx,
+                ny: g.ny,
+                cell: g.cell,
+            },
             fields,
         )?;
         Ok((table, extremes))

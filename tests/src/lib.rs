@@ -517,3 +517,37 @@ pub fn swap_events(dir: &Path) -> Vec<(String, String, String, u32)> {
 pub fn native_swap() -> (String, String, String, u32) {
     ("oldroyd-b".into(), "oldroyd-b".into(), "native".into(), 1)
 }
+
+/// Read RUN_DIR's VTK files back with `tests/vtk_read.py` (meshio and Python's own XML,
+/// base64 and zlib: readers that share no code with mss). Without python3 and meshio
+/// the check is skipped with a note on stderr, unless MSS_REQUIRE_VTK_READER=1 (as in
+/// `.ci/run`), which makes their absence a failure.
+pub fn read_back_vtk(dir: &Path) {
+    let required = std::env::var("MSS_REQUIRE_VTK_READER").is_ok_and(|v| v == "1");
+    let have = Command::new("python3")
+        .args(["-c", "import meshio, numpy"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !have {
+        assert!(
+            !required,
+            "MSS_REQUIRE_VTK_READER=1 but python3 with meshio is missing (pip install meshio)"
+        );
+        eprintln!(
+            "note: VTK read-back skipped: python3 with meshio not found (pip install meshio)"
+        );
+        return;
+    }
+    let o = Command::new("python3")
+        .arg(root().join("tests/vtk_read.py"))
+        .arg(dir)
+        .output()
+        .unwrap();
+    assert!(
+        o.status.success(),
+        "tests/vtk_read.py {}:\n{}{}",
+        dir.display(),
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

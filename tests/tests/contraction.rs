@@ -1,7 +1,7 @@
 //! SPEC §6 rung 4: Newtonian flow through the 4:1:4 contraction–expansion channel (the
 //! paper's geometry, 3304 fluid particles, no micro model, no workers).
 
-use mss_tests::{mss, root, scratch, summary};
+use mss_tests::{mss, read_back_vtk, root, scratch, summary};
 use std::time::Duration;
 
 /// 16 τe of the shipped Newtonian config (steady from t ≈ 12 τe: the flow rate settles
@@ -77,6 +77,8 @@ fn newtonian_contraction_is_steady_and_symmetric() {
     // from the last point to its neighbour is like the next one (about −4e-5 per b here);
     // sampled from the particles' own P(tot), the kernel mixed in the other end's values
     // (ρ F Lx = 0.06 apart) and the last point jumped by ~1e-2.
+    // The frames and the gridded averages read back with independent readers.
+    read_back_vtk(&dir.join("run"));
     let csv = std::fs::read_to_string(dir.join("run/avg_line_y0.csv")).unwrap();
     let head: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     let col = head.iter().position(|h| *h == "p_tot[eta0/tau_e]").unwrap();
