@@ -172,11 +172,9 @@ pub fn write(
     epoch: u32,
 ) -> Result<Written, StateFileError> {
     let path = dir.join(protocol::micro_file_name(state.first as u64));
-    let body = bincode::serde::encode_to_vec(state, bincode::config::standard()).map_err(|e| {
-        StateFileError::Decode {
-            path: path.clone(),
-            what: format!("encode: {e}"),
-        }
+    let body = crate::state_file::encode(state).map_err(|e| StateFileError::Decode {
+        path: path.clone(),
+        what: format!("encode: {e}"),
     })?;
     let h = state_file::write(&path, FileKind::Micro, step, epoch, &body)?;
     Ok(Written {
@@ -223,16 +221,11 @@ pub fn read_file(
             h.step, h.epoch
         )));
     }
-    let (state, used): (ModelState, usize) =
-        bincode::serde::decode_from_slice(&body, bincode::config::standard()).map_err(|e| {
-            StateFileError::Decode {
-                path: path.to_path_buf(),
-                what: e.to_string(),
-            }
+    let state: ModelState =
+        crate::state_file::decode(&body).map_err(|e| StateFileError::Decode {
+            path: path.to_path_buf(),
+            what: e,
         })?;
-    if used != body.len() {
-        return Err(mismatch("trailing bytes after the state".into()));
-    }
     if state.first != first {
         return Err(mismatch(format!(
             "holds particles from {}, its name says {first}",

@@ -126,18 +126,14 @@ impl Coupling for MultiRate {
     // since the last update, go into checkpoints so a resumed run continues bit for bit.
     fn macro_side(&self) -> Option<Vec<u8>> {
         Some(
-            bincode::serde::encode_to_vec(
-                (self.count, &self.sum, &self.held),
-                bincode::config::standard(),
-            )
-            .expect("multi-rate state encodes"),
+            micro_pool::state_file::encode(&(self.count, &self.sum, &self.held))
+                .expect("multi-rate state encodes"),
         )
     }
     fn set_macro_side(&mut self, bytes: &[u8]) -> Result<(), CouplingError> {
         type State = (u64, Vec<Mat3>, Vec<Mat3>);
-        let ((count, sum, held), _): (State, usize) =
-            bincode::serde::decode_from_slice(bytes, bincode::config::standard())
-                .map_err(|e| CouplingError::Transport(format!("multi-rate state: {e}")))?;
+        let (count, sum, held): State = micro_pool::state_file::decode(bytes)
+            .map_err(|e| CouplingError::Transport(format!("multi-rate state: {e}")))?;
         if sum.len() != self.sum.len() || held.len() != self.held.len() {
             return Err(CouplingError::Transport(format!(
                 "multi-rate state of {} particles for a coupling of {}",

@@ -195,8 +195,7 @@ pub fn write(
         false,
         |partial, micro| {
             state.micro = micro.to_vec();
-            let body = bincode::serde::encode_to_vec(&state, bincode::config::standard())
-                .expect("the macro state encodes");
+            let body = state_file::encode(&state).expect("the macro state encodes");
             state_file::write(
                 &partial.join(MACRO_FILE),
                 FileKind::Macro,
@@ -230,9 +229,8 @@ pub fn prune(run_dir: &Path) {
 pub fn read(found: &Found, expect_config: Option<&str>) -> Result<MacroState, String> {
     let path = found.dir.join(MACRO_FILE);
     let (h, body) = state_file::read(&path, FileKind::Macro).map_err(|e| e.to_string())?;
-    let (ms, used): (MacroState, usize) =
-        bincode::serde::decode_from_slice(&body, bincode::config::standard())
-            .map_err(|e| format!("{}: cannot decode: {e}", path.display()))?;
+    let ms: MacroState =
+        state_file::decode(&body).map_err(|e| format!("{}: cannot decode: {e}", path.display()))?;
     if let Some(cfg) = expect_config
         && cfg != ms.resolved_config
     {
@@ -251,7 +249,7 @@ pub fn read(found: &Found, expect_config: Option<&str>) -> Result<MacroState, St
             found.epoch
         ));
     }
-    if used != body.len() || (ms.step, ms.epoch) != (h.step, h.epoch) {
+    if (ms.step, ms.epoch) != (h.step, h.epoch) {
         return Err(format!("{}: inconsistent macro state", path.display()));
     }
     if ms.x.len() != ms.particles || ms.v.len() != ms.particles {

@@ -12,11 +12,9 @@ impl Run {
         let s = &self.solver;
         // The accumulators travel by value; the live ones stay (the wall time is the
         // total at the checkpoint).
-        let bytes = bincode::serde::encode_to_vec(&self.acc, bincode::config::standard())
-            .expect("accumulators encode");
-        let (mut acc, _): (Accumulators, usize) =
-            bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-                .expect("accumulators decode");
+        let bytes = micro_pool::state_file::encode(&self.acc).expect("accumulators encode");
+        let mut acc: Accumulators =
+            micro_pool::state_file::decode(&bytes).expect("accumulators decode");
         acc.wall_seconds = wall;
         Ok(MacroState {
             config_text: self.cfg.text.clone(),

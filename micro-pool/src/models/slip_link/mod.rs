@@ -332,8 +332,7 @@ impl SlipLink {
                     c.calm,
                     c.a.iter().map(sym_to_array).collect(),
                 );
-                let body = bincode::serde::encode_to_vec((e, c), bincode::config::standard())
-                    .expect("ensembles encode");
+                let body = crate::state_file::encode(&(e, c)).expect("ensembles encode");
                 let mut f = Vec::with_capacity(body.len() + 24);
                 f.extend_from_slice(&(body.len() as u64 + 16).to_le_bytes());
                 f.extend_from_slice(&body);
@@ -366,12 +365,8 @@ impl SlipLink {
                 }
                 let (ens, mark) = body.split_at(body.len() - 16);
                 type Frame = (Ensemble, StoredSite);
-                let ((e, c), used): (Frame, usize) =
-                    bincode::serde::decode_from_slice(ens, bincode::config::standard())
-                        .map_err(|e| bad(format!("slip-link state: {e}")))?;
-                if used != ens.len() {
-                    return Err(bad("slip-link state has trailing bytes".into()));
-                }
+                let (e, c): Frame = crate::state_file::decode(ens)
+                    .map_err(|e| bad(format!("slip-link state: {e}")))?;
                 if e.chains() != np {
                     return Err(bad(format!("ensemble of {} chains", e.chains())));
                 }
