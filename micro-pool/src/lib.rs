@@ -7,6 +7,7 @@
 #![warn(missing_docs)]
 
 pub mod bench;
+pub mod cancel;
 pub mod handover;
 pub mod ipc;
 pub mod math;

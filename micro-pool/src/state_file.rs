@@ -280,6 +280,29 @@ pub fn read(path: &Path, kind: FileKind) -> Result<(Header, Vec<u8>), StateFileE
     Ok((h, bytes))
 }
 
+/// Encode a state body (or a part a body nests). Every state body of the project goes
+/// through [`encode`] and [`decode`], and through nothing else: the encoding (bincode 2,
+/// standard configuration) is this one place, so a move to another format (postcard,
+/// bitcode) changes these two functions and [`FORMAT_VERSION`], which makes older files
+/// refused by name instead of misread.
+pub fn encode<T: serde::Serialize>(value: &T) -> Result<Vec<u8>, String> {
+    bincode::serde::encode_to_vec(value, bincode::config::standard()).map_err(|e| e.to_string())
+}
+
+/// Decode what [`encode`] wrote; bytes left over are an error.
+pub fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
+    let (v, used): (T, usize) =
+        bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+            .map_err(|e| e.to_string())?;
+    if used != bytes.len() {
+        return Err(format!(
+            "{} bytes left over after the value",
+            bytes.len() - used
+        ));
+    }
+    Ok(v)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -332,27 +355,4 @@ mod tests {
         assert!(e.contains("not an mss state file"), "{e}");
         let _ = std::fs::remove_dir_all(&d);
     }
-}
-
-/// Encode a state body (or a part a body nests). Every state body of the project goes
-/// through [`encode`] and [`decode`], and through nothing else: the encoding (bincode 2,
-/// standard configuration) is this one place, so a move to another format (postcard,
-/// bitcode) changes these two functions and [`FORMAT_VERSION`], which makes older files
-/// refused by name instead of misread.
-pub fn encode<T: serde::Serialize>(value: &T) -> Result<Vec<u8>, String> {
-    bincode::serde::encode_to_vec(value, bincode::config::standard()).map_err(|e| e.to_string())
-}
-
-/// Decode what [`encode`] wrote; bytes left over are an error.
-pub fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, String> {
-    let (v, used): (T, usize) =
-        bincode::serde::decode_from_slice(bytes, bincode::config::standard())
-            .map_err(|e| e.to_string())?;
-    if used != bytes.len() {
-        return Err(format!(
-            "{} bytes left over after the value",
-            bytes.len() - used
-        ));
-    }
-    Ok(v)
 }

@@ -43,16 +43,52 @@ pub fn bin(name: &str) -> PathBuf {
 static COUNTER: AtomicU64 = AtomicU64::new(0);
 
 /// The iceoryx2 prefix of the test `tag` (tags are unique per test). Stable across runs
-/// of the suite, so a crashed earlier run's dead nodes are reclaimed by the next one and
-/// /dev/shm keeps only one small management file per test; the /dev/shm assertions
-/// assume one suite at a time on the machine.
+/// of the suite, so a crashed earlier run's dead nodes are reclaimed by the next one; the
+/// residue assertions assume one suite at a time on the machine.
+///
+/// When the test binary exits, the management file iceoryx2 keeps per prefix is removed
+/// for every prefix of it that left nothing else (no process of the test uses it then),
+/// so a passing suite leaves no iceoryx2 file behind.
 pub fn unique_prefix(tag: &str) -> String {
     let tag: String = tag
         .chars()
         .filter(|c| c.is_ascii_alphanumeric())
         .take(20)
         .collect();
-    format!("msst_{tag}_")
+    let prefix = format!("msst_{tag}_");
+    PREFIX_CLEANUP.call_once(|| {
+        // SAFETY: registers a plain extern "C" function with no arguments.
+        unsafe {
+            libc::atexit(release_prefixes);
+        }
+    });
+    PREFIXES
+        .lock()
+        .unwrap_or_else(|e| e.into_inner())
+        .push(prefix.clone());
+    prefix
+}
+
+static PREFIXES: std::sync::Mutex<Vec<String>> = std::sync::Mutex::new(Vec::new());
+static PREFIX_CLEANUP: std::sync::Once = std::sync::Once::new();
+
+extern "C" fn release_prefixes() {
+    let prefixes = PREFIXES.lock().map(|p| p.clone()).unwrap_or_default();
+    for p in prefixes {
+        if !iceoryx_residue(&p).is_empty() {
+            continue;
+        }
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let n = e.file_name().to_string_lossy().into_owned();
+            if n.starts_with(&p) && n.ends_with(".global_mgmt") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
 }
 
 /// A temporary directory removed on drop.
@@ -216,6 +252,26 @@ pub fn shm_data_files(prefix: &str) -> Vec<String> {
                 .collect()
         })
         .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Every iceoryx2 file of `prefix` left on the machine: /dev/shm (less the management
+/// file, see [`shm_data_files`]) and iceoryx2's folder for nodes and service configs
+/// (/tmp/iceoryx2).
+pub fn iceoryx_residue(prefix: &str) -> Vec<String> {
+    let mut v = shm_data_files(prefix);
+    let mut stack = vec![PathBuf::from("/tmp/iceoryx2")];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if e.file_name().to_string_lossy().starts_with(prefix) {
+                v.push(p.display().to_string());
+            }
+        }
+    }
     v.sort();
     v
 }

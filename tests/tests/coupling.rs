@@ -313,7 +313,7 @@ fn missing_or_crashing_worker_binary_fails_fast_with_a_clear_message() {
             msg.contains("exited with code 1 before the first step"),
             "{msg}"
         );
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 

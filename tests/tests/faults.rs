@@ -359,7 +359,7 @@ fn an_unwritable_run_directory_is_a_clear_error_and_loses_no_completed_step() {
         );
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         assert_same_outputs(&refd, &out, "unwritable checkpoint directory, then resume");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -464,7 +464,7 @@ fn malformed_commands_are_refused_and_the_run_goes_on() {
         let log = std::fs::read_to_string(out.join("run.log")).unwrap();
         assert_eq!(log.matches("command refused: ").count(), 8, "{log}");
         assert_same_outputs(&refd, &out, "malformed commands");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -512,6 +512,6 @@ fn a_stalled_worker_is_reported_and_times_out() {
             "{err}"
         );
         wait_exited(&[pid], "the stalled worker, continued after its run ended");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }

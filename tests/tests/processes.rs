@@ -66,7 +66,7 @@ fn cli_in_process_one_and_two_workers_give_identical_stress_for_a_stochastic_mod
         bench_args(&mut cmd, "hookean-dumbbell", "0,1,2", dir.path());
         let h = hashes_of(&run_watched(&mut cmd, "mss bench coupling"), "bench");
         assert_all_equal(&h, 3, "workers=0,1,2");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -95,7 +95,7 @@ fn hand_started_micro_workers_serve_a_run() {
         wait_workers_ok(workers);
         let h = sigma_hashes(&stdout);
         assert_all_equal(&h, 2, "in-process vs 2 external workers");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -131,7 +131,7 @@ fn two_runs_at_once_under_one_prefix_are_both_correct() {
                 &format!("run {i}: in-process vs 2 workers"),
             );
         }
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -269,6 +269,8 @@ fn workers_still_building_their_model_exit_when_the_macro_is_killed() {
             "workers exited {:.2} s after the macro was killed",
             took.as_secs_f64()
         );
+        // They abandoned the build, released their nodes and the dead macro's.
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -293,6 +295,7 @@ fn a_worker_still_building_its_model_ends_on_sigterm() {
         kill9(macro_.id());
         let _ = macro_.wait();
         let _ = exit_within_10s(&others, "the other workers after their macro was killed");
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -342,6 +345,6 @@ fn a_killed_hand_started_worker_stops_the_run_naming_worker_and_step() {
         // The surviving worker was told to shut down.
         let other = &mut workers[1 - victim];
         assert!(wait_watched(other, "surviving external worker").success());
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }

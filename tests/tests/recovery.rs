@@ -216,7 +216,7 @@ fn killed_macro_resumes_with_another_pool_size() {
             "{micro:?}"
         );
         assert_same_outputs(&refd, &out, "killed macro + resume with 1 worker");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -263,7 +263,7 @@ fn a_killed_worker_is_recovered_bit_identically() {
         assert_eq!(back, vec![500]);
         assert_eq!(status_json(&out)["recoveries"], 1);
         assert_same_outputs(&refd, &out, "a killed worker, recovered");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -331,7 +331,7 @@ fn repeated_crashes_back_off_then_fail_and_fail_policy_stops_at_once() {
                 && err.contains("mss resume"),
             "{err}"
         );
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -405,7 +405,7 @@ fn commands_resize_and_swap_a_running_run_without_changing_its_results() {
         let summary = summary(&out);
         assert_eq!(summary["epochs"].as_array().unwrap().len(), 2);
         assert_same_outputs(&refd, &out, "resized and swapped by commands");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -470,6 +470,6 @@ fn resume_refuses_when_a_listed_frame_was_deleted() {
                 && err.contains("that the checkpoint lists is missing"),
             "{err}"
         );
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }

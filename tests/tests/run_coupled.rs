@@ -39,7 +39,7 @@ fn identical_for_worker_counts(model: &'static str, end: f64) {
                 &format!("{model}: --workers {n} vs --workers 0"),
             );
         }
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -82,7 +82,7 @@ fn run_with_hand_started_workers_matches_the_in_process_run() {
         assert!(status.success(), "{err}");
         wait_workers_ok(workers);
         assert_same_outputs(&reference, &out, "--external-workers 2 vs in-process");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 

@@ -123,6 +123,6 @@ fn a_live_run_directory_is_refused_and_a_finished_one_needs_force() {
         let sum: f64 = parts.iter().map(|k| part(k)).sum::<f64>() + part("other_seconds");
         assert!((sum - part("session_seconds")).abs() < 1e-9, "{t}");
         assert!(part("other_seconds") < 0.5 * part("session_seconds"), "{t}");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }

@@ -46,7 +46,7 @@ fn a_scheduled_swap_to_the_same_model_changes_nothing() {
             assert_eq!(swap_events(&out), vec![native_swap()]);
             assert_same_outputs(&refd, &out, &format!("same-model swap, {w} workers"));
         }
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -103,7 +103,7 @@ fn a_chain_of_swaps_gives_the_same_outputs_in_process_and_through_workers() {
             ["newtonian", "oldroyd-b", "rolie-poly", "oldroyd-b"]
         );
         assert_eq!(s["eta0_p"], 3.0, "η0(p) of the last model, g λ");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -147,7 +147,7 @@ fn workers_start_after_the_executable_was_replaced() {
             "the swap did not happen after the deletion:\n{log}"
         );
         assert_same_outputs(&refd, &out, "executable deleted before a swap");
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }
 
@@ -183,6 +183,6 @@ fn a_slip_link_to_rolie_poly_swap_on_the_quickstart_stays_positive_definite() {
             );
             assert_eq!(summary(&out)["steps"], 800);
         }
-        assert_eq!(shm_data_files(&prefix), Vec::<String>::new());
+        assert_eq!(iceoryx_residue(&prefix), Vec::<String>::new());
     })
 }

@@ -466,7 +466,11 @@ impl Worker {
             WorkerError::Protocol(format!("unknown control message kind {}", msg.kind))
         })?;
         match kind {
-            ControlKind::Assign => self.on_assign(msg)?,
+            ControlKind::Assign => {
+                if let Some(exit) = self.on_assign(msg)? {
+                    return Ok(Some(exit));
+                }
+            }
             ControlKind::Reject => {
                 let why = RejectReason::from_code(msg.reason)
                     .map_or("unknown reason".into(), |r| r.to_string());
@@ -484,7 +488,9 @@ impl Worker {
         Ok(None)
     }
 
-    fn on_assign(&mut self, msg: &ControlMsg) -> Result<(), WorkerError> {
+    /// Build the assigned range's model and announce it; `Some` when the build was
+    /// abandoned (the macro is gone, or a termination signal came).
+    fn on_assign(&mut self, msg: &ControlMsg) -> Result<Option<WorkerExit>, WorkerError> {
         if self.assigned.is_some() {
             return Err(WorkerError::Protocol(
                 "a second Assign for an assigned worker".into(),
@@ -525,7 +531,18 @@ impl Worker {
                 crate::restore_model(&self.params, first, count, msg.seed, &state)?
             }
         };
-        drop(watch);
+        if let Some(exit) = watch.finish() {
+            self.say(&format!(
+                "the build of particles {first}..{} was abandoned: {}; exiting",
+                first + count,
+                match exit {
+                    WorkerExit::Terminated => "terminated by signal",
+                    _ => "the macro is gone",
+                }
+            ));
+            ipc::cleanup_dead_nodes(&self.node);
+            return Ok(Some(exit));
+        }
         let s = &self.services;
         let kappa_sub = s
             .kappa
@@ -583,7 +600,8 @@ impl Worker {
             self.params.kind(),
             self.epoch
         ));
-        self.send(self.msg(WorkerMsgKind::Ready))
+        self.send(self.msg(WorkerMsgKind::Ready))?;
+        Ok(None)
     }
 
     fn assigned(&mut self, what: &str) -> Result<&mut Assigned, WorkerError> {
@@ -815,60 +833,91 @@ mod test_hooks {
 }
 
 /// While a worker is busy outside its wait loop (building its model), a thread checks the
-/// macro's node and the termination flag every [`MacroWatch::EVERY`]; if the macro died
-/// or left, or SIGINT/SIGTERM came, the worker exits at once with the code of
-/// [`WorkerExit::MacroGone`] (resp. [`WorkerExit::Terminated`]) instead of finishing
-/// minutes of work nobody waits for. (Its own node's resources are then reclaimed by the next run's
-/// dead-node cleanup, as after any crash.) Stopped and joined on drop.
+/// macro's node and the termination flag every [`MacroWatch::EVERY`]. If the macro died or
+/// left, or SIGINT/SIGTERM came, it asks the build to stop ([`crate::cancel`]): the
+/// equilibration returns at once and the worker ends through its normal path
+/// ([`MacroWatch::finish`] says why), so its node and the dead macro's resources are
+/// released. A build that does not stop within [`MacroWatch::GRACE`] (reading state
+/// files) is ended by the thread with the same exit code.
 struct MacroWatch {
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    why: std::sync::Arc<std::sync::Mutex<Option<WorkerExit>>>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
 
 impl MacroWatch {
     const EVERY: Duration = Duration::from_millis(250);
+    const GRACE: Duration = Duration::from_secs(5);
 
     fn start(config: &Config, macro_node: u128, run: RunId) -> Self {
         use std::sync::atomic::{AtomicBool, Ordering};
         let stop = std::sync::Arc::new(AtomicBool::new(false));
-        let (flag, config) = (stop.clone(), config.clone());
+        let why = std::sync::Arc::new(std::sync::Mutex::new(None));
+        let (flag, config, reason) = (stop.clone(), config.clone(), why.clone());
         let thread = std::thread::spawn(move || {
+            let mut asked: Option<std::time::Instant> = None;
             while !flag.load(Ordering::Relaxed) {
-                // SIGINT/SIGTERM land in iceoryx2's handler (installed with the WaitSet),
-                // which only sets a flag: the build would swallow them.
-                if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
-                    eprintln!(
-                        "micro-worker {} (run {run}): terminated by signal while building its model",
-                        std::process::id(),
-                    );
-                    std::process::exit(exit_code(&Ok(WorkerExit::Terminated)));
-                }
-                let state = ipc::liveness(&config, macro_node);
-                if state != Liveness::Alive && !flag.load(Ordering::Relaxed) {
-                    eprintln!(
-                        "micro-worker {} (run {run}): the macro process is {} while this worker builds its model; exiting",
-                        std::process::id(),
-                        state.word(),
-                    );
-                    std::process::exit(exit_code(&Ok(WorkerExit::MacroGone { last_step: None })));
+                if let Some(t) = asked {
+                    if t.elapsed() > Self::GRACE && !flag.load(Ordering::Relaxed) {
+                        let exit = reason.lock().expect("watch reason").clone();
+                        let exit = exit.unwrap_or(WorkerExit::MacroGone { last_step: None });
+                        std::process::exit(exit_code(&Ok(exit)));
+                    }
+                } else {
+                    // SIGINT/SIGTERM land in iceoryx2's handler (installed with the
+                    // WaitSet), which only sets a flag: the build would swallow them.
+                    let exit = if iceoryx2_bb_posix::signal::SignalHandler::termination_requested()
+                    {
+                        eprintln!(
+                            "micro-worker {} (run {run}): terminated by signal while building its model",
+                            std::process::id(),
+                        );
+                        Some(WorkerExit::Terminated)
+                    } else {
+                        let state = ipc::liveness(&config, macro_node);
+                        (state != Liveness::Alive).then(|| {
+                            eprintln!(
+                                "micro-worker {} (run {run}): the macro process is {} while this worker builds its model; exiting",
+                                std::process::id(),
+                                state.word(),
+                            );
+                            WorkerExit::MacroGone { last_step: None }
+                        })
+                    };
+                    if let Some(e) = exit {
+                        *reason.lock().expect("watch reason") = Some(e);
+                        crate::cancel::request();
+                        asked = Some(std::time::Instant::now());
+                    }
                 }
                 std::thread::park_timeout(Self::EVERY);
             }
         });
         MacroWatch {
             stop,
+            why,
             thread: Some(thread),
+        }
+    }
+
+    /// Stop watching; why the build was abandoned, if it was.
+    fn finish(mut self) -> Option<WorkerExit> {
+        self.halt();
+        self.why.lock().expect("watch reason").take()
+    }
+
+    fn halt(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            t.thread().unpark();
+            let _ = t.join();
         }
     }
 }
 
 impl Drop for MacroWatch {
     fn drop(&mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            t.thread().unpark();
-            let _ = t.join();
-        }
+        self.halt();
     }
 }
 

@@ -133,6 +133,9 @@ pub fn equilibrated(
             let id = Mat3::identity();
             let mut advance = |e: &mut Ensemble, n: u64| {
                 for _ in 0..n {
+                    if crate::cancel::requested() {
+                        return;
+                    }
                     let mut r = stream(seed, DOMAIN_EQUIL, j as u64, step);
                     e.step(&id, false, eq.dt, &k, &mut r);
                     step += 1;
