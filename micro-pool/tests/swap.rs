@@ -283,8 +283,9 @@ fn slip_link_to_rolie_poly_under_steady_shear_keeps_the_stress_continuous() {
 
 /// Slip-link → Rolie-Poly (the committed fit) from ensembles of 20 and 50 chains at
 /// equilibrium, as a swap in the quickstart finds them: the noisy ensemble stress must
-/// land on admissible mode tensors (no mode more degenerate than the imported A, none
-/// below equilibrium stretch), keep the stress's shear part, and stay positive definite
+/// land on admissible mode tensors (no mode more degenerate than the imported A, none so
+/// compressed that the law drives a vanishing eigenvalue negative), keep the stress's
+/// shear part, and stay positive definite
 /// over 2000 steps (10 τe) of slow shear. With the plain τ-weighted split the slowest
 /// mode (c = 2.5) amplified the noise to a near-singular, compressed tensor that the
 /// stretch relaxation drove through zero within tens of steps.
@@ -323,7 +324,16 @@ fn slip_link_to_rolie_poly_lands_on_admissible_modes_and_stays_there() {
                     l >= 0.5 * lmin.min(1.0) - 1e-12,
                     "{chains}: p {p} k {k}: {l}"
                 );
-                assert!(ak.trace() >= 3.0 - 1e-9, "{chains}: p {p} k {k}: {ak}");
+                // Compressed only where the law still restores a vanishing eigenvalue
+                // at half its equilibrium rate or more.
+                let (tr, m) = (ak.trace(), &fit.modes[k]);
+                let rate = 1.0 / m.tau_d
+                    + 2.0 * (1.0 - (3.0 / tr).sqrt()) * fit.beta * (tr / 3.0).powf(fit.delta)
+                        / m.tau_r;
+                assert!(
+                    tr >= 3.0 - 1e-9 || rate >= 0.5 / m.tau_d - 1e-12,
+                    "{chains}: p {p} k {k}: {ak}"
+                );
             }
         }
         // The shear stress crosses the swap (the isotropic part may not: a compressed

@@ -1,6 +1,6 @@
 //! The run log: plain timestamped lines in RUN_DIR/run.log, echoed to stderr when no
 //! progress bar owns the terminal, and beside it RUN_DIR/events.jsonl, one JSON record per
-//! line for scripts (its records are the run's: `crate::run::events`).
+//! line for scripts (the run defines the records).
 
 use std::io::Write;
 use std::path::Path;

@@ -3,6 +3,40 @@
 use super::*;
 
 impl Run {
+    /// Record `event` in events.jsonl at the run's current step and time.
+    pub(super) fn event(&mut self, event: events::Event) {
+        let rec = events::Record {
+            wall_s: self.log.elapsed(),
+            step: self.solver.step,
+            time: self.solver.time,
+            event,
+        };
+        self.log.record(&rec);
+    }
+
+    /// Record which coupling is in place (a `micro` event; run.log says it in the line
+    /// of the start, swap, resize or rollback).
+    pub(super) fn micro_event(&mut self) {
+        let description = self.coupling.describe();
+        let workers: Vec<(usize, u32)> = self
+            .coupling
+            .workers()
+            .iter()
+            .map(|w| (w.index, w.pid))
+            .collect();
+        let backend = if workers.is_empty() {
+            "in-process"
+        } else {
+            "iceoryx2"
+        };
+        self.event(events::Event::Micro {
+            model: self.coupling.model().to_string(),
+            backend: backend.into(),
+            workers,
+            description,
+        });
+    }
+
     pub(super) fn backend(&self) -> Backend {
         Backend::from_flags(self.workers_flag, self.external_flag, self.params.kind())
     }

@@ -577,40 +577,6 @@ struct Run {
 }
 
 impl Run {
-    /// Record `event` in events.jsonl at the run's current step and time.
-    fn event(&mut self, event: events::Event) {
-        let rec = events::Record {
-            wall_s: self.log.elapsed(),
-            step: self.solver.step,
-            time: self.solver.time,
-            event,
-        };
-        self.log.record(&rec);
-    }
-
-    /// Record which coupling is in place (a `micro` event; run.log says it in the line
-    /// of the start, swap, resize or rollback).
-    fn micro_event(&mut self) {
-        let description = self.coupling.describe();
-        let workers: Vec<(usize, u32)> = self
-            .coupling
-            .workers()
-            .iter()
-            .map(|w| (w.index, w.pid))
-            .collect();
-        let backend = if workers.is_empty() {
-            "in-process"
-        } else {
-            "iceoryx2"
-        };
-        self.event(events::Event::Micro {
-            model: self.coupling.model().to_string(),
-            backend: backend.into(),
-            workers,
-            description,
-        });
-    }
-
     /// The coupling for `params` on `backend` in model epoch `epoch` (from `restore`
     /// where given), for this run's particles, seed, directory and coupling rates.
     fn build(

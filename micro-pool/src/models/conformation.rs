@@ -68,13 +68,16 @@ impl Law {
     /// admissible, to 1e-3): Σ G_k s_k = G0 for every w, so the stress is still A's;
     /// at w = 1 every mode takes A.
     ///
-    /// The stretching law then takes no mode below its equilibrium stretch: a mode with
-    /// tr A_k < 3 is lifted to tr A_k = 3 by adding (3 − tr A_k)/3 I (its deviatoric
-    /// stress kept, its eigenvalues only raised). Below it the law's stretch
-    /// relaxation, 2(1 − √(3/tr A))/τR [A + β (tr A/3)^δ (A − I)], turns negative and
-    /// drives a small eigenvalue through zero, which a slip-link ensemble's noisy trace
-    /// would otherwise set off a few hundred steps after a swap. The non-stretching law
-    /// drops the stretch first: A ← 3A/tr A.
+    /// The stretching law then lifts a compressed mode to equilibrium stretch where the
+    /// law itself would drive it out of positive definiteness: below tr A = 3 its stretch
+    /// relaxation, 2(1 − √(3/tr A))/τR [A + β (tr A/3)^δ (A − I)], pushes a vanishing
+    /// eigenvalue down, and the rate 1/τd + 2(1 − √(3/tr A)) β (tr A/3)^δ/τR at which the
+    /// law restores it can turn negative (for the slip-link fit's slowest mode below
+    /// tr A = 2.40), which a slip-link ensemble's noisy trace sets off a few tens of steps
+    /// after a swap. Where that rate is below half of 1/τd, the mode gets
+    /// (3 − tr A_k)/3 I added (its deviatoric stress kept, its eigenvalues only raised);
+    /// elsewhere the stress is kept whole. The non-stretching law drops the stretch
+    /// first: A ← 3A/tr A.
     pub fn split(&self, a: &Mat3) -> Result<Vec<Mat3>, &'static str> {
         if !a.iter().all(|x| x.is_finite()) {
             return Err("not finite");
@@ -82,10 +85,10 @@ impl Law {
         if min_eigenvalue(a) <= 0.0 {
             return Err("not positive definite");
         }
-        let (a, modes, stretch) = match self {
+        let (a, modes, ccr) = match self {
             Law::Ucm(_) => return Ok(vec![*a]),
-            Law::RoliePoly(p) => (*a, &p.modes, true),
-            Law::RoliePolyNonstretch(p) => (a * (3.0 / a.trace()), &p.modes, false),
+            Law::RoliePoly(p) => (*a, &p.modes, Some((p.beta, p.delta))),
+            Law::RoliePolyNonstretch(p) => (a * (3.0 / a.trace()), &p.modes, None),
         };
         let i = Mat3::identity();
         let g0: Real = modes.iter().map(|m| m.g).sum();
@@ -115,10 +118,15 @@ impl Law {
             }
             split = at(hi);
         }
-        if stretch {
-            for ak in &mut split {
+        if let Some((beta, delta)) = ccr {
+            for (ak, m) in split.iter_mut().zip(modes) {
+                // The rate at which the law moves a vanishing eigenvalue, 1/τd +
+                // 2 (1 − √(3/tr A)) β (tr A/3)^δ / τR: below half its equilibrium value
+                // 1/τd the mode is lifted to equilibrium stretch.
                 let tr = ak.trace();
-                if tr < 3.0 {
+                let rate = 1.0 / m.tau_d
+                    + 2.0 * (1.0 - (3.0 / tr).sqrt()) * beta * (tr / 3.0).powf(delta) / m.tau_r;
+                if tr < 3.0 && rate < 0.5 / m.tau_d {
                     *ak += i * ((3.0 - tr) / 3.0);
                 }
             }
