@@ -167,3 +167,36 @@ fn oversized_scenes_are_refused_with_their_numbers() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("memory: about 164 MB estimated"), "{text}");
 }
+
+/// A type error or an unknown key inside `[model]` (read as one tagged enum, whose errors
+/// the parser places on the table header) is shown on its own line, caret on the value or
+/// the key.
+#[test]
+fn config_errors_inside_the_model_table_point_at_the_key() {
+    let text = std::fs::read_to_string(QUICK).unwrap();
+    let dir = std::env::temp_dir().join(format!("mss-caret-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    for (from, to, line, caret) in [
+        (
+            "chains = 50 ",
+            "chains = \"many\" ",
+            "chains = \"many\"",
+            "         ^^^^^^",
+        ),
+        ("z0 = 7.0 ", "zz0 = 7.0 ", "zz0 = 7.0", "^^^"),
+    ] {
+        let path = dir.join("bad.toml");
+        std::fs::write(&path, text.replacen(from, to, 1)).unwrap();
+        let o = Command::new(env!("CARGO_BIN_EXE_mss"))
+            .args(["check", path.to_str().unwrap()])
+            .output()
+            .unwrap();
+        let e = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success(), "{e}");
+        assert!(e.contains("of [model]") && !e.contains("| [model]"), "{e}");
+        let shown: Vec<&str> = e.lines().collect();
+        let k = shown.iter().position(|l| l.contains(line)).expect(&e);
+        assert!(shown[k + 1].ends_with(&format!("| {caret}")), "{e}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -545,7 +545,7 @@ impl Config {
     pub fn from_str(text: &str, file: &str) -> Result<Config, ConfigError> {
         let raw: RawConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
             file: file.to_string(),
-            message: e.to_string().trim_end().to_string(),
+            message: parse_message(text, &e),
         })?;
         Config::validate(raw, text, file)
     }
@@ -743,4 +743,69 @@ fn step_limits(raw: &RawConfig, h: Real) -> StepLimits {
         },
         elastic,
     }
+}
+
+/// The parser's message, with the caret on the offending key. Errors inside a table the
+/// parser reads as a whole (`[model]`, `[[swap]]`: one model enum, tagged by `name`)
+/// come with the table header's span; the key is then looked up in that table's lines:
+/// the field an "unknown field `k`" names, or the key whose value an "invalid type:
+/// string \"v\"" / "invalid value" quotes.
+fn parse_message(text: &str, e: &toml::de::Error) -> String {
+    let whole = e.to_string().trim_end().to_string();
+    let Some(span) = e.span() else { return whole };
+    let lines: Vec<&str> = text.lines().collect();
+    let at = text[..span.start.min(text.len())].matches('\n').count();
+    if !lines
+        .get(at)
+        .is_some_and(|l| l.trim_start().starts_with('['))
+    {
+        return whole;
+    }
+    let msg = e.message();
+    let quoted = |open: &str, close: char| {
+        msg.find(open)
+            .map(|i| &msg[i + open.len()..])
+            .and_then(|r| r.find(close).map(|j| r[..j].to_string()))
+    };
+    let unknown = quoted("unknown field `", '`');
+    let value = quoted("string \"", '"').map(|v| format!("\"{v}\""));
+    let value = value.or_else(|| quoted("invalid type: integer `", '`'));
+    let value = value.or_else(|| quoted("invalid type: floating point `", '`'));
+    let end = (at + 1..lines.len())
+        .find(|&i| lines[i].trim_start().starts_with('['))
+        .unwrap_or(lines.len());
+    let found = (at + 1..end).find_map(|i| {
+        let (key, val) = lines[i].split_once('=')?;
+        let (key, val) = (key.trim(), val.split('#').next().unwrap_or("").trim());
+        let hit = unknown.as_deref() == Some(key) || value.as_deref() == Some(val);
+        hit.then(|| {
+            (
+                i,
+                key.to_string(),
+                lines[i].find(val).unwrap_or(0),
+                val.len(),
+            )
+        })
+    });
+    let Some((i, key, col, len)) = found else {
+        return whole;
+    };
+    let (caret_col, caret_len) = if unknown.is_some() {
+        (lines[i].find(&key).unwrap_or(0), key.len())
+    } else {
+        (col, len.max(1))
+    };
+    let table = lines[at].trim();
+    let w = (i + 1).to_string().len();
+    format!(
+        "TOML parse error at line {}, column {}, key `{key}` of {table}\n{:w$} |\n{} | {}\n{:w$} | {}{}\n{msg}",
+        i + 1,
+        caret_col + 1,
+        "",
+        i + 1,
+        lines[i],
+        "",
+        " ".repeat(caret_col),
+        "^".repeat(caret_len)
+    )
 }
