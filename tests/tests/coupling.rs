@@ -353,6 +353,8 @@ fn services_of_a_live_run_are_listed() {
             "{text}{}",
             String::from_utf8_lossy(&out.stderr)
         );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("No config file was loaded"), "{err}");
         let run = pool.run_id().to_string();
         assert!(
             text.contains(&format!(

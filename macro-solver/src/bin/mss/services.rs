@@ -11,6 +11,8 @@ use std::path::Path;
 /// A report of the run's nodes (with state and process) and services (with pattern and
 /// the number of nodes attached), one per line.
 pub fn report(run_dir: &Path) -> anyhow::Result<String> {
+    // iceoryx2 warns that it found no config file; the run's config is built in code.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     let info = RunInfo::read(run_dir)?;
     let config = ipc::config(&info.prefix)?;
     let run = info.run_id;
