@@ -200,3 +200,60 @@ fn config_errors_inside_the_model_table_point_at_the_key() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A scene with `[units]` also writes its summary and centreline in SI units: each SI
+/// number is the reduced one times its factor, and an unknown melt is refused by name.
+#[test]
+fn a_scene_with_units_writes_si_outputs() {
+    let cfg = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/poiseuille-newtonian.toml"
+    );
+    let out = std::env::temp_dir().join(format!("mss-si-{}", std::process::id()));
+    let o = Command::new(env!("CARGO_BIN_EXE_mss"))
+        .args(["run", cfg, "--no-progress", "--force", "--out"])
+        .arg(&out)
+        .args([
+            "--set",
+            "time.end=0.5",
+            "--set",
+            "units.preset=polystyrene-paper",
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let read = |f: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out.join(f)).unwrap()).unwrap()
+    };
+    let (s, si) = (read("summary.json"), read("summary_si.json"));
+    let f = &si["factors"];
+    let v = |x: &serde_json::Value| x.as_f64().unwrap();
+    assert!(
+        (v(&f["velocity_m_per_s"]) - 1e-2 / 56.0 / 1.6e-5).abs() < 1e-9,
+        "{f}"
+    );
+    let q = v(&s["flow_rate"]) * v(&f["flow_rate_m2_per_s"]);
+    assert!(
+        (v(&si["flow_rate_m2_per_s"]) - q).abs() <= 1e-12 * q.abs(),
+        "{si}"
+    );
+    assert!(
+        (v(&si["time_s"]) - v(&s["time"]) * 1.6e-5).abs() < 1e-15,
+        "{si}"
+    );
+    let csv = std::fs::read_to_string(out.join("centreline_si.csv")).unwrap();
+    assert!(
+        csv.starts_with("time[s],vx[m/s],flow_rate[m^2/s]\n"),
+        "{csv}"
+    );
+    std::fs::remove_dir_all(&out).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_mss"))
+        .args(["check", cfg, "--set", "units.preset=pe"])
+        .output()
+        .unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("`units.preset` = \"pe\": must be one of polystyrene-paper"),
+        "{e}"
+    );
+}

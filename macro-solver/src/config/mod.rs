@@ -104,6 +104,10 @@ pub struct RawConfig {
     /// How often the micro side is advanced (multi-rate stepping).
     #[serde(default)]
     pub coupling: CouplingConfig,
+    /// Physical units of b, τe, σe and ρ0 (a named melt or values): the run then also
+    /// writes summary_si.json and centreline_si.csv.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub units: Option<UnitsConfig>,
 }
 
 /// The `[checkpoint]` table.
@@ -559,6 +563,10 @@ impl Config {
         check_run(&c, &raw, dt)?;
         let swaps = check_swaps(&c, &raw)?;
         check_analytic(&c, &raw)?;
+        if let Some(u) = &raw.units {
+            u.resolve()
+                .map_err(|(key, value, allowed)| c.range(&key, value, &allowed))?;
+        }
         Ok(Config {
             source: file.to_string(),
             text: text.to_string(),
@@ -808,4 +816,93 @@ fn parse_message(text: &str, e: &toml::de::Error) -> String {
         " ".repeat(caret_col),
         "^".repeat(caret_len)
     )
+}
+
+/// The `[units]` table: a named melt (`preset`) and/or values in SI units, which
+/// override the preset's.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields)]
+pub struct UnitsConfig {
+    /// A named melt of [`MELTS`].
+    pub preset: Option<String>,
+    /// The length unit b, m.
+    pub b: Option<Real>,
+    /// The entanglement time τe, s.
+    pub tau_e: Option<Real>,
+    /// The micro stress unit σe, Pa.
+    pub sigma_e: Option<Real>,
+    /// The melt density ρ0, kg/m³.
+    pub rho0: Option<Real>,
+}
+
+/// A melt's physical units.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PhysicalUnits {
+    /// b, m.
+    pub b: Real,
+    /// τe, s.
+    pub tau_e: Real,
+    /// σe, Pa.
+    pub sigma_e: Real,
+    /// ρ0, kg/m³.
+    pub rho0: Real,
+}
+
+/// The named melts: (name, b, τe, σe, ρ0, where the numbers come from).
+pub const MELTS: [(&str, PhysicalUnits, &str); 1] = [(
+    "polystyrene-paper",
+    PhysicalUnits {
+        b: 1e-2 / 56.0,
+        tau_e: 1.6e-5,
+        sigma_e: 5.5e5,
+        rho0: 1.0e3,
+    },
+    "the paper's polystyrene example (Z0 = 7, about 200 °C): ρ0 ≈ 1.0e3 kg/m³, τe ≈ 1.6e-5 s, σe ≈ 5.5e5 Pa, the 56 b wide channel 10 mm wide",
+)];
+
+impl UnitsConfig {
+    /// The units, or the key that is wrong and why.
+    pub fn resolve(&self) -> Result<PhysicalUnits, (String, String, String)> {
+        let base = match &self.preset {
+            None => None,
+            Some(name) => Some(
+                MELTS
+                    .iter()
+                    .find(|(n, _, _)| n == name)
+                    .map(|(_, u, _)| *u)
+                    .ok_or_else(|| {
+                        let names: Vec<&str> = MELTS.iter().map(|m| m.0).collect();
+                        (
+                            "units.preset".to_string(),
+                            format!("\"{name}\""),
+                            format!("must be one of {}", names.join(", ")),
+                        )
+                    })?,
+            ),
+        };
+        let pick = |key: &str, v: Option<Real>, p: Option<Real>| {
+            let x = v.or(p).ok_or_else(|| {
+                (
+                    format!("units.{key}"),
+                    "missing".to_string(),
+                    "is needed without a preset that sets it".to_string(),
+                )
+            })?;
+            if x.is_finite() && x > 0.0 {
+                Ok(x)
+            } else {
+                Err((
+                    format!("units.{key}"),
+                    format!("{x}"),
+                    "must be a finite number > 0".into(),
+                ))
+            }
+        };
+        Ok(PhysicalUnits {
+            b: pick("b", self.b, base.map(|u| u.b))?,
+            tau_e: pick("tau-e", self.tau_e, base.map(|u| u.tau_e))?,
+            sigma_e: pick("sigma-e", self.sigma_e, base.map(|u| u.sigma_e))?,
+            rho0: pick("rho0", self.rho0, base.map(|u| u.rho0))?,
+        })
+    }
 }

@@ -4,5 +4,6 @@ pub mod figures;
 pub mod log;
 pub mod plot;
 pub mod profiles;
+pub mod si;
 pub mod units;
 pub mod vtk;

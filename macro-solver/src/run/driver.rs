@@ -457,6 +457,20 @@ impl Run {
             out.join("summary.json"),
             serde_json::to_string_pretty(&summary)?,
         )?;
+        if let Some(u) = cfg.raw.units.as_ref().and_then(|u| u.resolve().ok()) {
+            let p = &cfg.raw.physics;
+            let f = crate::output::si::Factors::new(&u, summary.eta0_p, p.c1, p.c2);
+            crate::output::si::write(out, &summary, &u, &f, centre)?;
+            self.log.line(&format!(
+                "SI units ({:.4e} m, {:.4e} s, {:.4e} Pa): summary_si.json, centreline_si.csv; Q = {:.4e} m²/s per unit depth, the scene's C1 stands for ρ0 = {:.4e} kg/m³ (the melt's: {:.4e})",
+                u.b,
+                u.tau_e,
+                u.sigma_e,
+                summary.flow_rate * f.flow_rate_m2_per_s,
+                f.rho0_implied,
+                u.rho0
+            ));
+        }
         if acc.analysis.is_some() && cfg.raw.geometry.kind == GeometryKind::Contraction {
             match crate::output::figures::plot(out, None) {
                 Ok(files) => self.log.line(&format!(

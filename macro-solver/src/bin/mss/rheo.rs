@@ -46,7 +46,7 @@ pub struct Common {
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
     /// Output directory.
-    #[arg(long, default_value = "out/rheo")]
+    #[arg(long, default_value = "runs/rheo")]
     pub out: PathBuf,
 }
 
@@ -184,7 +184,7 @@ pub struct RpFitArgs {
     #[arg(long, default_value_t = 7.0)]
     pub z0: f64,
     /// Output directory.
-    #[arg(long, default_value = "out/rheo-rp")]
+    #[arg(long, default_value = "runs/rheo-rp")]
     pub out: PathBuf,
 }
 
