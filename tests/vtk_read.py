@@ -3,10 +3,10 @@
 
 Usage: python3 tests/vtk_read.py RUN_DIR
 
-- every fluid_NNNNN.vtu listed in fluid.pvd, and walls.vtu: with meshio (pip install
-  meshio); the particle count, ids 0..n-1 in every frame, finite velocity and density
-  (density within 10 % of 1), positions inside the box of the first frame widened by
-  one spacing;
+- every fluid_NNNNN.vtu listed in fluid.pvd, walls.vtu and every walls_NNNNN.vtu listed
+  in walls.pvd: with meshio (pip install meshio); the particle count, ids 0..n-1 in every
+  frame, finite velocity and density (density within 10 % of 1), the walls' velocity and
+  stress finite, one wall frame per fluid frame;
 - fields_avg.vti (if present): with the XML, base64 and zlib modules of Python's
   standard library; every array of WholeExtent's cell count, `count` >= 0, and NaN
   exactly where `count` is 0.
@@ -101,6 +101,16 @@ def main():
         m = check_vtu(run / f, n)
         n = len(m.points)
     check_vtu(run / "walls.vtu")
+    walls = [d.get("file") for d in ET.parse(run / "walls.pvd").getroot().iter("DataSet")]
+    if len(walls) != len(files):
+        fail(f"{run}/walls.pvd lists {len(walls)} frames, fluid.pvd {len(files)}")
+    nw = None
+    for f in walls:
+        m = check_vtu(run / f, nw)
+        nw = len(m.points)
+        for name in ("velocity", "stress"):
+            if name not in m.point_data or not np.all(np.isfinite(m.point_data[name])):
+                fail(f"{run / f}: no finite {name}")
     if (run / "fields_avg.vti").exists():
         check_vti(run / "fields_avg.vti")
     print(f"ok: {len(files)} frames")

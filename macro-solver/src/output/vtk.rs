@@ -205,18 +205,23 @@ impl Series {
     }
 
     fn write_index(&self) -> anyhow::Result<()> {
-        let mut s = String::from(
-            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
-        );
-        for (t, f) in &self.entries {
-            s.push_str(&format!(
-                "    <DataSet timestep=\"{t:.9e}\" group=\"\" part=\"0\" file=\"{f}\"/>\n"
-            ));
-        }
-        s.push_str("  </Collection>\n</VTKFile>\n");
-        let path = self.dir.join(format!("{}.pvd", self.stem));
-        std::fs::write(&path, s).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+        write_index(&self.dir, &self.stem, &self.entries)
     }
+}
+
+/// Write `<dir>/<stem>.pvd`, the collection of `entries` (time, file).
+pub fn write_index(dir: &Path, stem: &str, entries: &[(Real, String)]) -> anyhow::Result<()> {
+    let mut s = String::from(
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"0.1\" byte_order=\"LittleEndian\">\n  <Collection>\n",
+    );
+    for (t, f) in entries {
+        s.push_str(&format!(
+            "    <DataSet timestep=\"{t:.9e}\" group=\"\" part=\"0\" file=\"{f}\"/>\n"
+        ));
+    }
+    s.push_str("  </Collection>\n</VTKFile>\n");
+    let path = dir.join(format!("{stem}.pvd"));
+    std::fs::write(&path, s).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
 }
 
 #[cfg(test)]

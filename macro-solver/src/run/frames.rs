@@ -173,6 +173,38 @@ impl Run {
         let micro = !self.params.kind().is_stateless();
         self.series.write(t, &solver.x, fields(solver, d, micro))?;
         self.acc.series = self.series.entries().to_vec();
-        Ok(())
+        self.write_walls_frame()
+    }
+
+    /// The wall particles of the frame just written (`walls_NNNNN.vtu`, the fluid frame's
+    /// number): the velocity the no-slip mirror gives them and their total stress σ − P I
+    /// (xx, xy, yy); `walls.pvd` indexes them at the fluid frames' times.
+    fn write_walls_frame(&self) -> anyhow::Result<()> {
+        let s = &self.solver;
+        let Some((_, last)) = self.acc.series.last() else {
+            return Ok(());
+        };
+        let name = last.replacen("fluid_", "walls_", 1);
+        let fields = vec![
+            Field::Vector(
+                "velocity",
+                s.wall_v.iter().map(|v| [v.x, v.y, 0.0]).collect(),
+            ),
+            Field::Tensor(
+                "stress",
+                s.wall_t
+                    .iter()
+                    .map(|t| [t[0], t[1], 0.0, t[1], t[2], 0.0, 0.0, 0.0, 0.0])
+                    .collect(),
+            ),
+        ];
+        write_vtu(&self.out.join(&name), "walls", &s.geom.wall, fields)?;
+        let entries: Vec<(Real, String)> = self
+            .acc
+            .series
+            .iter()
+            .map(|(t, f)| (*t, f.replacen("fluid_", "walls_", 1)))
+            .collect();
+        crate::output::vtk::write_index(&self.out, "walls", &entries)
     }
 }
