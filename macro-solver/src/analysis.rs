@@ -339,7 +339,7 @@ impl Analysis {
     pub fn write(&self, dir: &Path) -> anyhow::Result<(Vec<ProbeResult>, Vec<Extreme>)> {
         for (y, pts, acc) in &self.lines {
             let name = format!("avg_line_y{}.csv", fmt_y(*y));
-            let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join(&name))?);
+            let mut f = crate::output::create(&dir.join(&name))?;
             let mut names = vec!["x".to_string(), "y".to_string()];
             for n in FIELDS {
                 names.extend([n.to_string(), format!("{n}_se")]);
@@ -363,7 +363,7 @@ impl Analysis {
             }
         }
         let table = self.probe_table();
-        let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("probes.csv"))?);
+        let mut f = crate::output::create(&dir.join("probes.csv"))?;
         writeln!(
             f,
             "{}",
@@ -392,7 +392,7 @@ impl Analysis {
                 pair(p.theta)
             )?;
         }
-        let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("probe_ns.csv"))?);
+        let mut f = crate::output::create(&dir.join("probe_ns.csv"))?;
         writeln!(f, "{}", units::header(["x", "y", "s_over_l", "n", "n_se"]))?;
         for p in &table {
             for (b, (n, se)) in p.n_s.iter().enumerate() {
@@ -407,7 +407,7 @@ impl Analysis {
         }
         // Maps.
         let g = &self.grid;
-        let mut f = std::io::BufWriter::new(std::fs::File::create(dir.join("fields_avg.csv"))?);
+        let mut f = crate::output::create(&dir.join("fields_avg.csv"))?;
         writeln!(
             f,
             "{}",

@@ -11,7 +11,6 @@
 //! stresses do not depend on it.
 
 use crate::config::PhysicalUnits;
-use crate::run::summary::Summary;
 use micro_pool::math::Real;
 use serde::Serialize;
 use std::io::Write;
@@ -68,11 +67,26 @@ struct SiSummary<'a> {
     note: &'static str,
 }
 
+/// The reduced numbers of a run's summary that summary_si.json converts.
+#[derive(Debug, Clone, Copy)]
+pub struct Reduced {
+    /// Final time, τe.
+    pub time: Real,
+    /// Δt, τe.
+    pub dt: Real,
+    /// Flow rate at the end, b²/τe.
+    pub flow_rate: Real,
+    /// Mean and standard error of the flow rate over the averaging window.
+    pub flow_rate_avg: Option<(Real, Real)>,
+    /// Largest centreline velocity, b/τe.
+    pub centreline_max: Real,
+}
+
 /// Write summary_si.json and centreline_si.csv (`centre`: time, v_x, y, Q as the run
 /// keeps them).
 pub fn write(
     dir: &Path,
-    s: &Summary,
+    s: &Reduced,
     u: &PhysicalUnits,
     f: &Factors,
     centre: &[(Real, Real, Real, Real)],

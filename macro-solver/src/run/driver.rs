@@ -348,7 +348,7 @@ impl Run {
         // Centreline series and overshoot.
         let y_c =
             centre.iter().skip(1).map(|c| c.2).sum::<Real>() / (centre.len() - 1).max(1) as Real;
-        let mut cl = std::io::BufWriter::new(std::fs::File::create(out.join("centreline.csv"))?);
+        let mut cl = crate::output::create(&out.join("centreline.csv"))?;
         // `vx_exact` only for a scene with an analytic solution.
         let head = crate::output::units::header(
             if exact.is_some() {
@@ -382,7 +382,9 @@ impl Run {
 
         let (probes, extremes, flow_avg, samples) = match &acc.analysis {
             Some(a) => {
-                let (t, e) = a.write(out)?;
+                let (t, e) = a
+                    .write(out)
+                    .with_context(|| format!("writing the time averages into {}", out.display()))?;
                 (t, e, Some(crate::analysis::mean_se(&a.flow)), a.samples)
             }
             None => (Vec::new(), Vec::new(), None, 0),
@@ -453,14 +455,21 @@ impl Run {
             recoveries: self.recoveries,
             provenance: Provenance::of(cfg),
         };
-        std::fs::write(
-            out.join("summary.json"),
+        crate::output::write(
+            &out.join("summary.json"),
             serde_json::to_string_pretty(&summary)?,
         )?;
         if let Some(u) = cfg.raw.units.as_ref().and_then(|u| u.resolve().ok()) {
             let p = &cfg.raw.physics;
             let f = crate::output::si::Factors::new(&u, summary.eta0_p, p.c1, p.c2);
-            crate::output::si::write(out, &summary, &u, &f, centre)?;
+            let reduced = crate::output::si::Reduced {
+                time: summary.time,
+                dt: summary.dt,
+                flow_rate: summary.flow_rate,
+                flow_rate_avg: summary.flow_rate_avg,
+                centreline_max: summary.centreline_max,
+            };
+            crate::output::si::write(out, &reduced, &u, &f, centre)?;
             self.log.line(&format!(
                 "SI units ({:.4e} m, {:.4e} s, {:.4e} Pa): summary_si.json, centreline_si.csv; Q = {:.4e} m²/s per unit depth, the scene's C1 stands for ρ0 = {:.4e} kg/m³ (the melt's: {:.4e})",
                 u.b,

@@ -771,7 +771,7 @@ fn start(cfg: &Config, opts: &RunOptions) -> anyhow::Result<Summary> {
         .chain(geom.wall.iter().map(|w| format!("{},{}", w.x, w.y)))
         .collect::<Vec<_>>()
         .join("\n");
-    std::fs::write(out.join("walls.csv"), walls_csv + "\n")?;
+    crate::output::write(&out.join("walls.csv"), walls_csv + "\n")?;
     let solver = Solver::new(Params::from_config(cfg), geom, cfg.h, eta0_p);
     let (prof, line) = open_outputs(out, None, analytic(cfg).is_some())?;
     let acc = Accumulators {
