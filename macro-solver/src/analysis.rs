@@ -43,6 +43,7 @@ pub const FIELDS: [&str; 18] = [
     "coarse",
 ];
 const NF: usize = FIELDS.len();
+const P: usize = 2;
 const P_TOT: usize = 3;
 
 /// Derived per-particle values at one time.
@@ -51,8 +52,8 @@ pub struct Derived {
     pub f: Vec<[Real; NF]>,
     /// n(s/L) per particle.
     pub n_s: Vec<[Real; NS_BINS]>,
-    /// P and ρ per particle, for P(tot) at a line point (see [`Analysis::sample`]).
-    pub p_rho: Vec<[Real; 2]>,
+    /// ρ per particle, for P(tot) at a line point (see [`Analysis::sample`]).
+    pub rho: Vec<Real>,
     /// The body force F_x of P(tot) = P − ρ F_x x.
     pub force_x: Real,
 }
@@ -108,11 +109,10 @@ pub fn derive(solver: &Solver, diag: &[Diagnostics], tau_d: Real, force_x: Real)
         ];
         n_s[i] = dg.n_s;
     }
-    let p_rho = (0..n).map(|i| [solver.p[i], solver.rho[i]]).collect();
     Derived {
         f,
         n_s,
-        p_rho,
+        rho: solver.rho.clone(),
         force_x,
     }
 }
@@ -229,19 +229,24 @@ impl Analysis {
         }
         self.samples += 1;
         self.flow.push(flow_rate);
+        // The fields and ρ, interpolated together. P(tot) = P − ρ F_x x is not periodic
+        // in x: near the seam the kernel reaches particles of the other end, whose own
+        // P(tot) carries x ∓ Lx. So at a line point it is P − ρ F_x x of the interpolated
+        // P and ρ at the point's own x.
+        let with_rho: Vec<[Real; NF + 1]> =
+            d.f.iter()
+                .zip(&d.rho)
+                .map(|(f, r)| std::array::from_fn(|k| if k < NF { f[k] } else { *r }))
+                .collect();
         for (_, pts, acc) in &mut self.lines {
-            let vals = solver.interpolate(pts, &d.f);
-            // P(tot) = P − ρ F_x x is not periodic in x: near the seam the kernel reaches
-            // particles of the other end, whose own P(tot) carries x ∓ Lx. So at a line
-            // point it is P − ρ F_x x of the interpolated P and ρ at the point's own x.
-            let prho = solver.interpolate(pts, &d.p_rho);
+            let vals = solver.interpolate(pts, &with_rho);
             acc.push(
                 vals.into_iter()
-                    .zip(prho)
                     .zip(pts.iter())
-                    .map(|(((_, mut v), (_, pr)), q)| {
-                        v[P_TOT] = pr[0] - pr[1] * d.force_x * q.x;
-                        v
+                    .map(|((_, v), q)| {
+                        let mut f: [Real; NF] = std::array::from_fn(|k| v[k]);
+                        f[P_TOT] = v[P] - v[NF] * d.force_x * q.x;
+                        f
                     })
                     .collect(),
             );
@@ -418,34 +423,40 @@ impl Analysis {
                 "theta"
             ]))
         )?;
-        let (mut pts, mut cols) = (Vec::new(), vec![Vec::new(); NF + 4]);
-        for cy in 0..g.ny {
-            for cx in 0..g.nx {
-                let c = cy * g.nx + cx;
-                if g.count[c] == 0 {
-                    continue;
+        // Every cell's averages once (NaN where no particle came): the CSV lists the
+        // visited cells, the extremes and the image take them all.
+        let centre = |c: usize| {
+            let (cx, cy) = (c % g.nx, c / g.nx);
+            g.x0 + Vec2::new((cx as Real + 0.5) * g.cell, (cy as Real + 0.5) * g.cell)
+        };
+        let mut cols: Vec<Vec<Real>> = (0..NF + 4)
+            .map(|_| Vec::with_capacity(g.nx * g.ny))
+            .collect();
+        for c in 0..g.nx * g.ny {
+            let n = g.count[c];
+            let m: [Real; NF] = std::array::from_fn(|k| {
+                if n == 0 {
+                    Real::NAN
+                } else {
+                    g.sum[c][k] / n as Real
                 }
-                let m: [Real; NF] = std::array::from_fn(|k| g.sum[c][k] / g.count[c] as Real);
-                let (psd, ang) = principal(&[m[4], m[5], m[6]]);
-                let (l, t) = orientation(&[m[11], m[12], m[13], m[14], m[15], m[16]]);
-                let p = g.x0 + Vec2::new((cx as Real + 0.5) * g.cell, (cy as Real + 0.5) * g.cell);
+            });
+            let (psd, ang) = principal(&[m[4], m[5], m[6]]);
+            let (l, t) = orientation(&[m[11], m[12], m[13], m[14], m[15], m[16]]);
+            for (k, v) in m.into_iter().chain([psd, ang, l, t]).enumerate() {
+                cols[k].push(if n == 0 { Real::NAN } else { v });
+            }
+            if n > 0 {
+                let p = centre(c);
                 let vals: Vec<String> = m.iter().map(|v| format!("{v:.6e}")).collect();
                 writeln!(
                     f,
                     "{:.3},{:.3},{},{},{psd:.6e},{ang:.3},{l:.6},{t:.3}",
                     p.x,
                     p.y,
-                    g.count[c],
+                    n,
                     vals.join(",")
                 )?;
-                pts.push(p);
-                for k in 0..NF {
-                    cols[k].push(m[k]);
-                }
-                cols[NF].push(psd);
-                cols[NF + 1].push(ang);
-                cols[NF + 2].push(l);
-                cols[NF + 3].push(t);
             }
         }
         let mut extremes = Vec::new();
@@ -470,39 +481,22 @@ impl Analysis {
                     field: name.to_string(),
                     largest,
                     value: v,
-                    x: pts[i].x,
-                    y: pts[i].y,
+                    x: centre(i).x,
+                    y: centre(i).y,
                 });
             }
         }
         // The same averages on the whole grid as an image ParaView can contour: NaN in
         // a cell no particle visited (walls, the corners of the contraction), `count` 0.
-        let names: Vec<&'static str> = FIELDS
+        let names = FIELDS
             .iter()
             .copied()
-            .chain(["psd", "psd_angle", "lambda_max", "theta"])
-            .collect();
-        let mut full = vec![Vec::with_capacity(g.nx * g.ny); names.len()];
-        for c in 0..g.nx * g.ny {
-            let n = g.count[c];
-            let m: [Real; NF] = std::array::from_fn(|k| {
-                if n == 0 {
-                    Real::NAN
-                } else {
-                    g.sum[c][k] / n as Real
-                }
-            });
-            let (psd, ang) = principal(&[m[4], m[5], m[6]]);
-            let (l, t) = orientation(&[m[11], m[12], m[13], m[14], m[15], m[16]]);
-            for (k, v) in m.into_iter().chain([psd, ang, l, t]).enumerate() {
-                full[k].push(if n == 0 { Real::NAN } else { v });
-            }
-        }
+            .chain(["psd", "psd_angle", "lambda_max", "theta"]);
         let mut fields = vec![crate::output::vtk::Field::Scalar(
             "count",
             g.count.iter().map(|&n| n as Real).collect(),
         )];
-        for (name, v) in names.into_iter().zip(full) {
+        for (name, v) in names.zip(cols) {
             fields.push(crate::output::vtk::Field::Scalar(name, v));
         }
         crate::output::vtk::write_vti(

@@ -531,15 +531,8 @@ impl Worker {
                 crate::restore_model(&self.params, first, count, msg.seed, &state)?
             }
         };
+        // The watch has said why on stderr.
         if let Some(exit) = watch.finish() {
-            self.say(&format!(
-                "the build of particles {first}..{} was abandoned: {}; exiting",
-                first + count,
-                match exit {
-                    WorkerExit::Terminated => "terminated by signal",
-                    _ => "the macro is gone",
-                }
-            ));
             ipc::cleanup_dead_nodes(&self.node);
             return Ok(Some(exit));
         }
