@@ -16,6 +16,34 @@ fn mss_lists_its_subcommands() {
     }
 }
 
+/// A printing command whose reader has gone (`mss check CONFIG | head -1`) ends quietly,
+/// killed by SIGPIPE as any filter is, instead of panicking in `println!`.
+#[test]
+fn check_into_a_closed_pipe_ends_without_a_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_mss"))
+        .arg("check")
+        .arg(root.join("configs/condition-ii.toml"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Close the read end before the command has loaded its config and printed.
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    assert!(
+        out.status.success() || out.status.signal() == Some(SIGPIPE),
+        "{:?}: {err}",
+        out.status
+    );
+}
+
+/// SIGPIPE's number on Linux.
+const SIGPIPE: i32 = 13;
+
 #[test]
 fn a_worker_without_a_run_fails_with_a_clear_message() {
     let dir = std::env::temp_dir().join(format!("mss-no-run-{}", std::process::id()));

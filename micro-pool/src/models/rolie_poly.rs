@@ -124,12 +124,25 @@ impl RoliePolyParams {
 /// `mss rheo rp-fit`: modes from the step-strain spectrum, β = 0.4): the default
 /// parameters of a swap to `rolie-poly` given without parameters.
 pub fn slip_link_fit() -> crate::ModelParams {
+    slip_link_fit_of(crate::models::slip_link::Preset::Literal)
+}
+
+/// The Rolie-Poly fit to the slip-link melt of parameter set `preset` at Z0 = 7
+/// (`rp_fit.json` for `literal`, `rp_fit_paper.json` for `paper`, both by `mss rheo rp-fit`).
+pub fn slip_link_fit_of(preset: crate::models::slip_link::Preset) -> crate::ModelParams {
     #[derive(serde::Deserialize)]
     struct File {
         model: crate::ModelParams,
     }
-    let f: File = serde_json::from_str(include_str!("../../data/rheo/rp/rp_fit.json"))
-        .expect("rp_fit.json holds a model");
+    let text = match preset {
+        crate::models::slip_link::Preset::Literal => {
+            include_str!("../../data/rheo/rp/rp_fit.json")
+        }
+        crate::models::slip_link::Preset::Paper => {
+            include_str!("../../data/rheo/rp/rp_fit_paper.json")
+        }
+    };
+    let f: File = serde_json::from_str(text).expect("the committed fit holds a model");
     f.model
 }
 
@@ -142,5 +155,10 @@ mod fit_tests {
         p.validate().unwrap();
         // Its η0 is the slip-link's own (the fit's moduli and times are its spectrum).
         assert!((p.eta0() - 260.57).abs() < 0.01, "{}", p.eta0());
+        // The paper set's fit: its η0 is the paper set's cached one (510.15 per chain).
+        let q = super::slip_link_fit_of(crate::models::slip_link::Preset::Paper);
+        assert_eq!(q.kind(), crate::ModelKind::RoliePoly);
+        q.validate().unwrap();
+        assert!((q.eta0() - 510.15).abs() / 510.15 < 1e-3, "{}", q.eta0());
     }
 }

@@ -528,11 +528,29 @@ fn reply(r: protocol::CommandReply) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if matches!(
+        cli.command,
+        Command::Check { .. }
+            | Command::Plot { .. }
+            | Command::Status { .. }
+            | Command::Nprofile { .. }
+            | Command::Rheo(_)
+    ) {
+        // Commands that only compute and print, with no worker processes: a closed
+        // stdout (`mss check CONFIG | head`) ends them quietly, as for any filter,
+        // instead of a panic in `println!`. Commands with workers keep Rust's default
+        // (SIGPIPE ignored, EPIPE an error the run handles).
+        // SAFETY: called once at start-up, before the thread pool starts or any
+        // signal handler is installed.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     // The main thread is one of the model and SPH threads: the solver's parallel loops
     // (about ten per step) start on it instead of being handed to a sleeping pool thread
     // and waited for, which would cost a futex round trip each, a sizeable share of a
     // millisecond step. Fails only if a pool exists, which then serves.
-    let cli = Cli::parse();
     let mut pool = rayon::ThreadPoolBuilder::new().use_current_thread();
     if let Command::Run {
         threads: Some(n), ..

@@ -110,7 +110,9 @@ mod params;
 pub mod policy;
 mod state;
 
-pub use params::{CacheEntry, Preset, SlipLinkParams, cache};
+pub use params::{
+    CacheEntry, PAPER_ETA0_PER_ENTANGLEMENT, Preset, SlipLinkParams, StressScale, cache,
+};
 use state::{assemble, frames, import_err};
 pub use state::{native_concat, native_slice, restore};
 
@@ -236,7 +238,7 @@ impl SlipLink {
     pub fn new_empty(params: SlipLinkParams, first: usize, seed: u64) -> Self {
         let consts = params.consts();
         let coarse_law = params.policy.as_ref().map(|p| Coarse {
-            law: p.law(),
+            law: p.law(params.preset),
             wi_up: p.wi_up,
             wi_down: p.wi_down(),
             history: p.history,

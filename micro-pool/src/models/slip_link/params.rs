@@ -30,6 +30,10 @@ pub struct SlipLinkParams {
     /// η0(p) per chain (σe τe); default: the measured cache value.
     #[serde(default)]
     pub eta0: Option<Real>,
+    /// Which η0(p) scales the macro stress when `eta0` is not given:
+    /// [`StressScale::Measured`] (default) or [`StressScale::Paper`].
+    #[serde(default, skip_serializing_if = "StressScale::is_measured")]
+    pub stress_scale: StressScale,
     /// Longest relaxation time τd (τe); default: the measured cache value.
     #[serde(default)]
     pub tau_d: Option<Real>,
@@ -87,6 +91,37 @@ impl Preset {
             Preset::Literal => 1.0,
             Preset::Paper => 3.0 / (std::f64::consts::PI * std::f64::consts::PI),
         }
+    }
+}
+
+/// The η0(p) the macro stress C2-share is divided by (SPEC §2, eq 12).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum StressScale {
+    /// This melt's own zero-shear viscosity, measured by step strain (the cache entry of
+    /// its parameter set).
+    #[default]
+    Measured,
+    /// The value the paper states for its melt, η0(p) = 22.1 σe τe per entanglement,
+    /// read with the per-entanglement average = per chain ÷ Z0 (SPEC §3, step 5): 22.1 Z0
+    /// per chain (154.7 at Z0 = 7), whatever the melt's own η0(p).
+    Paper,
+}
+
+/// The paper's η0(p) per entanglement (σe τe), Table 1.
+pub const PAPER_ETA0_PER_ENTANGLEMENT: Real = 22.1;
+
+impl StressScale {
+    /// Name as in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            StressScale::Measured => "measured",
+            StressScale::Paper => "paper",
+        }
+    }
+
+    fn is_measured(&self) -> bool {
+        *self == StressScale::Measured
     }
 }
 
@@ -148,6 +183,7 @@ impl SlipLinkParams {
             hook_survival: default_survival(),
             sigma_eq: None,
             eta0: None,
+            stress_scale: StressScale::Measured,
             tau_d: None,
             equilibration: None,
             common_streams: false,
@@ -209,6 +245,13 @@ impl SlipLinkParams {
                 });
             }
         }
+        if self.eta0.is_some() && self.stress_scale != StressScale::Measured {
+            return Err(MicroError::Param {
+                key: "stress-scale",
+                value: format!("\"{}\" with eta0 given", self.stress_scale.name()),
+                allowed: "give either eta0 (an explicit η0(p)) or stress-scale, not both",
+            });
+        }
         for (key, v) in [("eta0", self.eta0), ("tau-d", self.tau_d)] {
             if let Some(v) = v {
                 crate::models::positive(key, v)?;
@@ -236,13 +279,10 @@ impl SlipLinkParams {
         })
     }
 
-    /// Whether the committed Rolie-Poly fit (`models::rolie_poly::slip_link_fit`, fitted to Z0 = 7, a-create
-    /// = 4/3, ends left alone, the literal preset) describes this melt.
+    /// Whether a committed Rolie-Poly fit (`models::rolie_poly::slip_link_fit_of`, fitted
+    /// to Z0 = 7, a-create = 4/3, ends left alone, one per preset) describes this melt.
     pub fn default_fit_applies(&self) -> bool {
-        self.z0 == 7.0
-            && (self.a_create - 4.0 / 3.0).abs() < 1e-12
-            && !self.cr_defect_to_ends
-            && self.preset == Preset::Literal
+        self.z0 == 7.0 && (self.a_create - 4.0 / 3.0).abs() < 1e-12 && !self.cr_defect_to_ends
     }
 
     /// σ_eq per chain (σe): given, cached, or (Z0 − a-create)/3.
@@ -252,11 +292,22 @@ impl SlipLinkParams {
             .unwrap_or((self.z0 - self.a_create) / 3.0)
     }
 
-    /// η0(p) per chain (σe τe): given or cached; NaN when neither (measure it with
-    /// `mss rheo shear`).
+    /// η0(p) per chain (σe τe) that scales the macro stress: given, the paper's
+    /// (`stress-scale = "paper"`), or cached; NaN when none (measure it with `mss rheo lve`).
     pub fn eta0(&self) -> Real {
-        self.eta0
-            .or_else(|| self.cached().and_then(|e| e.eta0.map(|v| v[0])))
+        if let Some(v) = self.eta0 {
+            return v;
+        }
+        match self.stress_scale {
+            StressScale::Paper => PAPER_ETA0_PER_ENTANGLEMENT * self.z0,
+            StressScale::Measured => self.measured_eta0(),
+        }
+    }
+
+    /// This melt's own η0(p) per chain (σe τe) from the cache; NaN when not measured.
+    pub fn measured_eta0(&self) -> Real {
+        self.cached()
+            .and_then(|e| e.eta0.map(|v| v[0]))
             .unwrap_or(Real::NAN)
     }
 

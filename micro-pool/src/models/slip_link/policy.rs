@@ -16,7 +16,8 @@
 //!   particle approaching the contraction sees its Wi rise over ~100 τe, so a history of
 //!   25 τe lags by a fraction of that.
 //! - **Coarse model**: Rolie-Poly with stretch, by default the fit to this slip-link
-//!   melt (`micro-pool/data/rheo/rp/rp_fit.json`, Z0 = 7, a-create 4/3; its η0 is the
+//!   melt (`micro-pool/data/rheo/rp/rp_fit.json` for the literal set,
+//!   `rp_fit_paper.json` for the paper set; Z0 = 7, a-create 4/3; its η0 is the
 //!   slip-link's per-chain η0 within 0.02 %, so its stress needs no rescaling). Other
 //!   melts give their own modes (`[model.policy.coarse]`, the keys of a Rolie-Poly
 //!   `[model]` table). Its stress is σ(p) = Σ G_k (A_k − I) per chain, as the chains'.
@@ -120,7 +121,7 @@ impl Policy {
             None => Err(MicroError::Param {
                 key: "policy.coarse",
                 value: "(the Rolie-Poly fit to z0 = 7, a-create = 4/3)".into(),
-                allowed: "the default coarse model fits only z0 = 7, a-create = 4/3, cr-defect-to-ends = false, preset = \"literal\"; give [model.policy.coarse] with beta and modes for this melt",
+                allowed: "the committed coarse models fit only z0 = 7, a-create = 4/3, cr-defect-to-ends = false (presets literal and paper); give [model.policy.coarse] with beta and modes for this melt",
             }),
         }
     }
@@ -130,11 +131,11 @@ impl Policy {
         self.wi_down.unwrap_or(0.0)
     }
 
-    /// The coarse model's law.
-    pub fn law(&self) -> Law {
+    /// The coarse model's law: the given one, or the committed fit to the melt of `preset`.
+    pub fn law(&self, preset: super::Preset) -> Law {
         let p = match &self.coarse {
             Some(p) => p.clone(),
-            None => match crate::models::rolie_poly::slip_link_fit() {
+            None => match crate::models::rolie_poly::slip_link_fit_of(preset) {
                 crate::ModelParams::RoliePoly(p) => p,
                 other => unreachable!("the committed fit is a Rolie-Poly model, not {other:?}"),
             },
@@ -230,6 +231,18 @@ mod tests {
         );
         let e = p.validate(false).unwrap_err().to_string();
         assert!(e.contains("policy.coarse") && e.contains("z0 = 7"), "{e}");
-        assert!(matches!(p.law(), Law::RoliePoly(ref rp) if rp.modes.len() == 6));
+        assert!(
+            matches!(p.law(super::super::Preset::Literal), Law::RoliePoly(ref rp) if rp.modes.len() == 6)
+        );
+        // Each parameter set's stand-in is the fit to its own melt: η0 = the set's η0(p).
+        for (preset, eta0) in [
+            (super::super::Preset::Literal, 260.57),
+            (super::super::Preset::Paper, 510.15),
+        ] {
+            match p.law(preset) {
+                Law::RoliePoly(rp) => assert!((rp.eta0() - eta0).abs() / eta0 < 1e-3),
+                other => panic!("{other:?}"),
+            }
+        }
     }
 }

@@ -211,8 +211,39 @@ fn the_paper_preset_scales_the_sliding_diffusion_only() {
     let t: SlipLinkParams = toml::from_str("z0 = 7.0\nchains = 10\npreset = \"paper\"").unwrap();
     assert_eq!(t.preset, Preset::Paper);
     assert!(toml::from_str::<SlipLinkParams>("z0 = 7.0\nchains = 10\npreset = \"pape\"").is_err());
-    // The committed Rolie-Poly stand-in is a fit to the literal melt only.
-    assert!(lit.default_fit_applies() && !paper.default_fit_applies());
+    // Each set has its own committed Rolie-Poly stand-in, fitted to its own melt.
+    assert!(lit.default_fit_applies() && paper.default_fit_applies());
+}
+
+/// `stress-scale = "paper"` divides the macro stress by the paper's stated η0(p), 22.1 σe
+/// τe per entanglement = 22.1 Z0 per chain, whatever the preset; `measured` by the
+/// cache's value of the set; an explicit `eta0` excludes it.
+#[test]
+fn the_paper_stress_scale_is_the_papers_eta0_per_chain() {
+    let lit = SlipLinkParams::new(7.0, 100);
+    assert_eq!(lit.stress_scale, StressScale::Measured);
+    assert_eq!(lit.eta0(), lit.cached().unwrap().eta0.unwrap()[0]);
+    for preset in [Preset::Literal, Preset::Paper] {
+        let p = SlipLinkParams {
+            preset,
+            stress_scale: StressScale::Paper,
+            ..lit.clone()
+        };
+        assert!((p.eta0() - 154.7).abs() < 1e-9, "{}", p.eta0());
+        assert_eq!(p.measured_eta0(), p.cached().unwrap().eta0.unwrap()[0]);
+        p.validate().unwrap();
+    }
+    let t: SlipLinkParams =
+        toml::from_str("z0 = 7.0\nchains = 10\nstress-scale = \"paper\"").unwrap();
+    assert_eq!(t.stress_scale, StressScale::Paper);
+    let both = SlipLinkParams {
+        eta0: Some(200.0),
+        stress_scale: StressScale::Paper,
+        ..lit.clone()
+    };
+    assert!(both.validate().is_err());
+    // The default is not written into resolved configs (their hashes stay as they were).
+    assert!(!toml::to_string(&lit).unwrap().contains("stress-scale"));
 }
 
 #[test]
