@@ -70,3 +70,25 @@ fn shipped_configs_are_valid() {
     }
     assert!(n >= 3);
 }
+
+/// The other parameter set and the paper's stress scale are one key away in each of the
+/// paper's condition configs (condition II's per-particle policy has a stand-in fitted to
+/// each set).
+#[test]
+fn the_paper_set_and_scale_are_one_key_away() {
+    for name in ["condition-i.toml", "condition-ii.toml"] {
+        for set in [r#"model.preset="paper""#, r#"model.stress-scale="paper""#] {
+            let out = Command::new(env!("CARGO_BIN_EXE_mss"))
+                .arg("check")
+                .arg(configs_dir().join(name))
+                .args(["--set", set])
+                .output()
+                .expect("run mss check");
+            assert!(
+                out.status.success(),
+                "{name} --set {set}: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+        }
+    }
+}
