@@ -35,14 +35,11 @@ fn check_into_a_closed_pipe_ends_without_a_panic() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!err.contains("panicked"), "{err}");
     assert!(
-        out.status.success() || out.status.signal() == Some(SIGPIPE),
+        out.status.success() || out.status.signal() == Some(libc::SIGPIPE),
         "{:?}: {err}",
         out.status
     );
 }
-
-/// SIGPIPE's number on Linux.
-const SIGPIPE: i32 = 13;
 
 #[test]
 fn a_worker_without_a_run_fails_with_a_clear_message() {
