@@ -340,6 +340,20 @@ impl Analysis {
             .collect()
     }
 
+    /// The window-mean v_x at the points of the line y = `y` (`None` without that line or
+    /// without samples).
+    pub fn mean_vx(&self, y: Real) -> Option<Vec<Real>> {
+        let (_, pts, acc) = self.lines.iter().find(|l| l.0 == y)?;
+        if acc.is_empty() {
+            return None;
+        }
+        Some(
+            (0..pts.len())
+                .map(|k| mean_se(&acc.iter().map(|s| s[k][0]).collect::<Vec<_>>()).0)
+                .collect(),
+        )
+    }
+
     /// Write avg_line_y*.csv, probes.csv, probe_ns.csv, fields_avg.csv and fields_avg.vti.
     pub fn write(&self, dir: &Path) -> anyhow::Result<(Vec<ProbeResult>, Vec<Extreme>)> {
         for (y, pts, acc) in &self.lines {

@@ -8,8 +8,8 @@ use std::time::Duration;
 /// to 4 digits, README): the centreline velocity is mirror-symmetric about x = 0
 /// (Stokes-like flow, Re = C1 U L/η ~ 1e-3), the flow is steady and the density
 /// fluctuation stays below 1 %.
-/// Tolerances: asymmetry < 3 % (measured 1.2 %: the particle disorder after the
-/// contraction is the only asymmetric ingredient); flow rate over the last 4 τe constant
+/// Tolerances: asymmetry < 3 %, of the last frame and of the window mean (both measured
+/// 0.81 %: the particle disorder after the contraction is the only asymmetric ingredient); flow rate over the last 4 τe constant
 /// within 0.5 % (measured 0.05 %).
 #[test]
 fn newtonian_contraction_is_steady_and_symmetric() {
@@ -40,6 +40,11 @@ fn newtonian_contraction_is_steady_and_symmetric() {
     assert_eq!(s["particles"], 3304);
     let asym = s["centreline_asymmetry"].as_f64().unwrap();
     assert!(asym < 0.03, "centreline asymmetry {asym}");
+    let asym_avg = s["centreline_asymmetry_avg"].as_f64().unwrap();
+    assert!(
+        asym_avg < 0.03,
+        "window-mean centreline asymmetry {asym_avg}"
+    );
     let d = s["density_fluctuation_max"].as_f64().unwrap();
     assert!(d < 0.01, "density fluctuation {d}");
     // Flow rate history: steady over the last 4 τe.

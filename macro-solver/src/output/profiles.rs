@@ -164,10 +164,16 @@ pub fn write_line(out: &mut impl Write, time: Real, bins: &[LineBin]) -> std::io
 
 /// max_x abs(v(x) − v(−x)) / max_x abs(v): mirror asymmetry of a line sample about x = 0.
 pub fn asymmetry(bins: &[LineBin]) -> Real {
-    let n = bins.len();
-    let vmax = bins.iter().map(|b| b.vx.abs()).fold(0.0, Real::max);
+    asymmetry_of(&bins.iter().map(|b| b.vx).collect::<Vec<_>>())
+}
+
+/// max abs(v(x) − v(−x)) / max abs(v) of values at points placed symmetrically about
+/// x = 0 (as [`line_points`] places them).
+pub fn asymmetry_of(v: &[Real]) -> Real {
+    let n = v.len();
+    let vmax = v.iter().map(|x| x.abs()).fold(0.0, Real::max);
     let d = (0..n)
-        .map(|k| (bins[k].vx - bins[n - 1 - k].vx).abs())
+        .map(|k| (v[k] - v[n - 1 - k]).abs())
         .fold(0.0, Real::max);
     if vmax > 0.0 { d / vmax } else { 0.0 }
 }
@@ -175,4 +181,17 @@ pub fn asymmetry(bins: &[LineBin]) -> Real {
 /// Flow rate per unit depth Q = Σ_i V_i v_x,i / Lx.
 pub fn flow_rate(vol: impl Iterator<Item = Real>, v: &[Vec2], lx: Real) -> Real {
     vol.zip(v).map(|(w, u)| w * u.x).sum::<Real>() / lx
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn asymmetry_compares_mirror_points_against_the_largest_speed() {
+        assert_eq!(asymmetry_of(&[1.0, 2.0, 4.0, 2.0, 1.0]), 0.0);
+        // v(−x) − v(x) = 0.4 at the outer pair, largest |v| 4.
+        assert!((asymmetry_of(&[1.4, 2.0, 4.0, 2.0, 1.0]) - 0.1).abs() < 1e-12);
+        assert_eq!(asymmetry_of(&[0.0, 0.0]), 0.0);
+    }
 }

@@ -485,6 +485,11 @@ impl Run {
                 .map(|b| b.vx)
                 .fold(Real::NEG_INFINITY, Real::max),
             centreline_asymmetry: profiles::asymmetry(&acc.last_line),
+            centreline_asymmetry_avg: acc
+                .analysis
+                .as_ref()
+                .and_then(|a| a.mean_vx(0.0))
+                .map(|v| profiles::asymmetry_of(&v)),
             overshoot,
             epochs: acc.epochs.clone(),
             recoveries: self.recoveries,

@@ -145,6 +145,10 @@ pub struct Summary {
     /// Mirror asymmetry of the centreline v_x about x = 0 at the end:
     /// max abs(v(x) − v(−x)) / max abs(v).
     pub centreline_asymmetry: Real,
+    /// The same of the window-mean v_x along y = 0 (`analysis.lines` holding 0; `None`
+    /// without it or without samples): the steady flow's asymmetry, without the last
+    /// frame's fluctuation.
+    pub centreline_asymmetry_avg: Option<Real>,
     /// Velocity overshoot (start-up flows with one).
     pub overshoot: Option<Overshoot>,
     /// The model epochs (one without swaps): epoch, first step, its time, model.
