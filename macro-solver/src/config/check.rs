@@ -464,7 +464,14 @@ pub(super) fn check_swaps(c: &Check, raw: &RawConfig) -> Result<Vec<ScheduledSwa
                 "swaps must be in increasing time order",
             ));
         }
-        let model = model_from_table(&sw.model, &sw.params)
+        // A bare `rolie-poly` stands in for the slip-link melt in force before the swap.
+        let melt = swaps
+            .iter()
+            .rev()
+            .map(|s| &s.model)
+            .chain(std::iter::once(&raw.model))
+            .find(|m| m.kind() == micro_pool::ModelKind::SlipLink);
+        let model = model_from_table(&sw.model, &sw.params, melt)
             .map_err(|why| c.range(&format!("swap[{i}]"), format!("model `{}`", sw.model), &why))?;
         swaps.push(ScheduledSwap { at: sw.at, model });
     }

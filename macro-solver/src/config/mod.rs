@@ -10,11 +10,13 @@ use std::path::{Path, PathBuf};
 
 mod check;
 pub mod overrides;
+mod swap;
 use check::{
     Check, check_analytic, check_geometry, check_model_and_time, check_particles, check_physics,
     check_run, check_scene, check_swaps,
 };
 pub use check::{Footprint, MAX_PARTICLES, MAX_STEPS};
+pub use swap::{ScheduledSwap, SwapConfig, model_from_table, rolie_poly_stand_in};
 
 const GIB: Real = 1024.0 * 1024.0 * 1024.0;
 
@@ -163,51 +165,6 @@ impl Default for FaultsConfig {
             backoff: 1.0,
         }
     }
-}
-
-/// One `[[swap]]` table: at time `at` the micro model becomes `model`, whose parameters
-/// are the table's other keys (as in `[model]`).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub struct SwapConfig {
-    /// Time of the swap (τe).
-    pub at: Real,
-    /// Name of the new model.
-    pub model: String,
-    /// Its parameters.
-    #[serde(flatten)]
-    pub params: toml::Table,
-}
-
-/// A validated scheduled swap.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ScheduledSwap {
-    /// Time (τe).
-    pub at: Real,
-    /// The new model.
-    pub model: ModelParams,
-}
-
-/// The parameters of model `name` from the keys of `table` (as in `[model]`, without
-/// `name`). Without keys, `rolie-poly` means the Rolie-Poly fit to the slip-link melt
-/// (micro-pool/data/rheo/rp/rp_fit.json); other models need their required keys.
-pub fn model_from_table(name: &str, table: &toml::Table) -> Result<ModelParams, String> {
-    let kind = micro_pool::ModelKind::from_name(name)?;
-    if table.is_empty() && kind == micro_pool::ModelKind::RoliePoly {
-        return Ok(micro_pool::models::rolie_poly::slip_link_fit());
-    }
-    let mut t = table.clone();
-    if let Some(n) = t.remove("name")
-        && n.as_str() != Some(name)
-    {
-        return Err(format!("`name` = {n} contradicts the model `{name}`"));
-    }
-    t.insert("name".into(), toml::Value::String(name.into()));
-    let p: ModelParams = toml::Value::Table(t)
-        .try_into()
-        .map_err(|e: toml::de::Error| e.to_string().trim_end().to_string())?;
-    p.validate().map_err(|e| e.to_string())?;
-    Ok(p)
 }
 
 /// Multi-rate stepping: the micro model advances every `micro-every` macro steps, over

@@ -151,7 +151,12 @@ impl Run {
                 return Ok(());
             };
             let step = self.solver.step;
-            let parsed = crate::run::control::parse(&req.msg, self.session, &self.out);
+            // A bare `rolie-poly` stands in for the running slip-link melt, else the
+            // config's.
+            let melt = [&self.params, &self.cfg.raw.model]
+                .into_iter()
+                .find(|m| m.kind() == micro_pool::ModelKind::SlipLink);
+            let parsed = crate::run::control::parse(&req.msg, self.session, &self.out, melt);
             let result = match parsed {
                 Err(why) => Err(why),
                 Ok(Command::Workers(n)) => {

@@ -112,7 +112,13 @@ impl CommandServer {
 }
 
 /// Check a received message and turn it into a [`Command`]; the error is the reply text.
-pub fn parse(msg: &CommandMsg, session: RunId, run_dir: &Path) -> Result<Command, String> {
+/// `melt`: the slip-link melt a bare `rolie-poly` stands in for.
+pub fn parse(
+    msg: &CommandMsg,
+    session: RunId,
+    run_dir: &Path,
+    melt: Option<&micro_pool::ModelParams>,
+) -> Result<Command, String> {
     if msg.run_id != session.0 {
         return Err(format!(
             "command for session {:016x}, this run is session {session}",
@@ -144,7 +150,7 @@ pub fn parse(msg: &CommandMsg, session: RunId, run_dir: &Path) -> Result<Command
             }
             let name = msg.text();
             let params = if name.is_empty() {
-                crate::config::model_from_table(kind.name(), &toml::Table::new())?
+                crate::config::model_from_table(kind.name(), &toml::Table::new(), melt)?
             } else {
                 let file = name
                     .strip_prefix("requests/")
@@ -263,6 +269,12 @@ pub fn swap(
     timeout: Duration,
 ) -> anyhow::Result<CommandReply> {
     let kind = ModelKind::from_name(model).map_err(|e| anyhow::anyhow!(e))?;
+    let mut msg = CommandMsg::new(RunId(0), CommandKind::Swap);
+    msg.model = kind as u32;
+    if params_file.is_none() && kind == ModelKind::RoliePoly {
+        // A bare `rolie-poly`: the run picks the fit to its own slip-link melt.
+        return send(run_dir, msg, timeout);
+    }
     let table: toml::Table = match params_file {
         Some(p) => {
             let text = std::fs::read_to_string(p)
@@ -271,14 +283,12 @@ pub fn swap(
         }
         None => toml::Table::new(),
     };
-    let params = crate::config::model_from_table(model, &table).map_err(|e| {
+    let params = crate::config::model_from_table(model, &table, None).map_err(|e| {
         anyhow::anyhow!(
             "{}: {e}",
             params_file.map_or("model parameters".into(), |p| p.display().to_string())
         )
     })?;
-    let mut msg = CommandMsg::new(RunId(0), CommandKind::Swap);
-    msg.model = kind as u32;
     let dir = run_dir.join("requests");
     std::fs::create_dir_all(&dir)
         .map_err(|e| anyhow::anyhow!("{}: cannot create: {e}", dir.display()))?;
@@ -302,4 +312,39 @@ pub fn workers(run_dir: &Path, n: usize, timeout: Duration) -> anyhow::Result<Co
     let mut msg = CommandMsg::new(RunId(0), CommandKind::Workers);
     msg.workers = n as u32;
     send(run_dir, msg, timeout)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use micro_pool::models::rolie_poly::slip_link_fit_of;
+    use micro_pool::models::slip_link::Preset;
+
+    /// A live swap to `rolie-poly` without parameters (what `mss swap RUN --model
+    /// rolie-poly` sends) is resolved by the run against its own melt.
+    #[test]
+    fn a_bare_live_rolie_poly_swap_takes_the_running_melts_fit() {
+        let session = RunId(7);
+        let mut msg = CommandMsg::new(session, CommandKind::Swap);
+        msg.model = ModelKind::RoliePoly as u32;
+        let melt = |preset: &str| -> ModelParams {
+            toml::from_str(&format!(
+                "name = \"slip-link\"\nz0 = 7.0\nchains = 10\npreset = \"{preset}\""
+            ))
+            .unwrap()
+        };
+        let dir = Path::new("/nonexistent");
+        for (name, preset) in [("literal", Preset::Literal), ("paper", Preset::Paper)] {
+            let m = melt(name);
+            match parse(&msg, session, dir, Some(&m)) {
+                Ok(Command::Swap(p)) => assert_eq!(*p, slip_link_fit_of(preset), "{name}"),
+                other => panic!("{name}: {other:?}"),
+            }
+        }
+        let scaled: ModelParams =
+            toml::from_str("name = \"slip-link\"\nz0 = 7.0\nchains = 10\nstress-scale = \"paper\"")
+                .unwrap();
+        let e = parse(&msg, session, dir, Some(&scaled)).unwrap_err();
+        assert!(e.contains("polymer viscosity"), "{e}");
+    }
 }

@@ -152,8 +152,11 @@ impl Variant {
             m.insert("common-streams".into(), toml::Value::Boolean(true));
         }
         if self.rolie_poly {
-            // The Rolie-Poly fit to the slip-link melt (micro-pool/data/rheo/rp).
-            let fit = micro_pool::models::rolie_poly::slip_link_fit();
+            // The Rolie-Poly fit to the slip-link melt of [model] (micro-pool/data/rheo/rp).
+            let melt: Option<micro_pool::ModelParams> =
+                toml::Value::Table(m.clone()).try_into().ok();
+            let fit = macro_solver::config::rolie_poly_stand_in(melt.as_ref())
+                .map_err(|e| format!("variant `{}`: {e}", self.label))?;
             let v = toml::Value::try_from(&fit).map_err(|e| e.to_string())?;
             match v {
                 toml::Value::Table(x) => m = x,
