@@ -108,6 +108,18 @@ enum Command {
         /// Scenes of the `--wi` sweep: cylinder, contraction or both.
         #[arg(long, default_value = "both", requires = "wi")]
         scene: String,
+        /// Methods of the `--wi` sweep, comma-separated: direct, log, sqrt, slip-link
+        /// (default: all four).
+        #[arg(long, default_value = "", requires = "wi")]
+        methods: String,
+        /// Nominal Wi values of the `--wi` sweep for every method, comma-separated
+        /// (default: 0.25, 0.5, 1, 2, 4 for Oldroyd-B, 0.5, 1, 2, 4 for the slip-link melt).
+        #[arg(long, default_value = "", requires = "wi")]
+        wi_values: String,
+        /// Run length of each `--wi` case in relaxation times (default: 3 λ for
+        /// Oldroyd-B, 1 τd for the slip-link melt).
+        #[arg(long, requires = "wi")]
+        relaxation_times: Option<f64>,
     },
     /// Solve the model equation for n(s) (SPEC §5): Table 3 sets numerically, the closed
     /// form against the numerical solution of the averaged equation.
@@ -300,9 +312,18 @@ fn main_inner(cli: Cli) -> anyhow::Result<()> {
             wi: true,
             resolution,
             scene,
+            methods,
+            wi_values,
+            relaxation_times,
         } => {
             let scenes = crate::wi_map::scenes(&scene)?;
-            let cases = crate::wi_map::cases(quick, resolution, &scenes);
+            let selection =
+                crate::wi_map::Selection::parse(&methods, &wi_values, relaxation_times)?;
+            let cases = if quick {
+                crate::wi_map::cases(true, resolution, &scenes)
+            } else {
+                crate::wi_map::select(resolution, &scenes, &selection)
+            };
             let all = crate::wi_map::sweep(&cases, &out)?;
             println!("{}", crate::wi_map::table(&all));
             println!(

@@ -33,6 +33,16 @@ impl Method {
     /// Every method, in table order.
     pub const ALL: [Method; 4] = [Method::Direct, Method::Log, Method::Sqrt, Method::SlipLink];
 
+    /// The name on the command line (`--methods`).
+    pub fn key(self) -> &'static str {
+        match self {
+            Method::Direct => "direct",
+            Method::Log => "log",
+            Method::Sqrt => "sqrt",
+            Method::SlipLink => "slip-link",
+        }
+    }
+
     /// The name in the CSV.
     pub fn name(self) -> &'static str {
         match self {
@@ -292,19 +302,96 @@ pub fn cases(quick: bool, resolution: u32, scenes: &[Scene]) -> Vec<WiCase> {
         }
         return v;
     }
+    select(resolution, scenes, &Selection::default())
+}
+
+/// A part of the sweep (`mss stability --wi --methods … --wi-values … --relaxation-times …`):
+/// `None` keeps the default of [`cases`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Selection {
+    /// Methods, in table order.
+    pub methods: Option<Vec<Method>>,
+    /// Nominal Wi values, for every method.
+    pub wis: Option<Vec<f64>>,
+    /// Run length in relaxation times.
+    pub relaxation_times: Option<f64>,
+}
+
+impl Selection {
+    /// From the command line's lists (comma-separated; empty strings keep the defaults).
+    pub fn parse(methods: &str, wis: &str, relaxation_times: Option<f64>) -> anyhow::Result<Self> {
+        let methods = if methods.is_empty() {
+            None
+        } else {
+            Some(
+                methods
+                    .split(',')
+                    .map(|m| {
+                        Method::ALL
+                            .into_iter()
+                            .find(|x| x.key() == m.trim())
+                            .ok_or_else(|| {
+                                anyhow::anyhow!(
+                                    "--methods: `{m}`: allowed are direct, log, sqrt, slip-link"
+                                )
+                            })
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()?,
+            )
+        };
+        let wis = if wis.is_empty() {
+            None
+        } else {
+            Some(
+                wis.split(',')
+                    .map(|w| {
+                        w.trim()
+                            .parse::<f64>()
+                            .ok()
+                            .filter(|x| x.is_finite() && *x > 0.0 && *x <= 1e3)
+                            .ok_or_else(|| {
+                                anyhow::anyhow!("--wi-values: `{w}`: each must lie in (0, 1000]")
+                            })
+                    })
+                    .collect::<anyhow::Result<Vec<_>>>()?,
+            )
+        };
+        if let Some(n) = relaxation_times
+            && !(n.is_finite() && n > 0.0 && n <= 100.0)
+        {
+            anyhow::bail!("--relaxation-times {n}: must lie in (0, 100]");
+        }
+        Ok(Selection {
+            methods,
+            wis,
+            relaxation_times,
+        })
+    }
+}
+
+/// The cases of `selection` at `resolution` in `scenes` (defaults as in [`cases`]).
+pub fn select(resolution: u32, scenes: &[Scene], selection: &Selection) -> Vec<WiCase> {
+    let mut v = Vec::new();
     for &scene in scenes {
         for method in Method::ALL {
+            if selection
+                .methods
+                .as_ref()
+                .is_some_and(|m| !m.contains(&method))
+            {
+                continue;
+            }
             let (wis, n): (&[f64], f64) = match method {
                 Method::SlipLink => (&[0.5, 1.0, 2.0, 4.0], 1.0),
                 _ => (&[0.25, 0.5, 1.0, 2.0, 4.0], 3.0),
             };
-            for &wi in wis {
+            for &wi in selection.wis.as_deref().unwrap_or(wis) {
                 v.push(WiCase {
                     scene,
                     method,
                     wi,
                     resolution,
-                    relaxation_times: n,
+                    relaxation_times: selection.relaxation_times.unwrap_or(n),
                 });
             }
         }
@@ -552,6 +639,44 @@ mod tests {
             assert!((wi - c.wi).abs() < 1e-9 * c.wi, "{}: Wi {wi}", c.id());
             let end = cfg.raw.time.end;
             assert!((end - c.relaxation_times * c.relaxation_time()).abs() < 1e-6 * end);
+        }
+    }
+
+    /// `--methods`, `--wi-values` and `--relaxation-times` pick a part of the sweep, and
+    /// refuse what they cannot mean.
+    #[test]
+    fn a_selection_picks_methods_wi_and_length() {
+        let sel = Selection::parse("log,direct", "8, 16", Some(1.5)).unwrap();
+        let c = select(2, &[Scene::Cylinder], &sel);
+        let got: Vec<(Method, f64)> = c.iter().map(|c| (c.method, c.wi)).collect();
+        assert_eq!(
+            got,
+            [
+                (Method::Direct, 8.0),
+                (Method::Direct, 16.0),
+                (Method::Log, 8.0),
+                (Method::Log, 16.0)
+            ]
+        );
+        assert!(
+            c.iter()
+                .all(|c| c.resolution == 2 && c.relaxation_times == 1.5)
+        );
+        assert_eq!(
+            select(
+                1,
+                &[Scene::Cylinder, Scene::Contraction],
+                &Selection::default()
+            ),
+            cases(false, 1, &[Scene::Cylinder, Scene::Contraction])
+        );
+        for (m, w, n) in [
+            ("cubic", "", None),
+            ("", "0", None),
+            ("", "x", None),
+            ("", "", Some(0.0)),
+        ] {
+            assert!(Selection::parse(m, w, n).is_err(), "{m:?} {w:?} {n:?}");
         }
     }
 
