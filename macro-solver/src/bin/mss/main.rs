@@ -120,6 +120,10 @@ enum Command {
         /// Oldroyd-B, 1 τd for the slip-link melt).
         #[arg(long, requires = "wi")]
         relaxation_times: Option<f64>,
+        /// Particle shifting of every `--wi` case: fickian, fickian-max or xu (default:
+        /// fickian-max in the cylinder, fickian in the contraction).
+        #[arg(long, default_value = "", requires = "wi")]
+        shifting_law: String,
     },
     /// Solve the model equation for n(s) (SPEC §5): Table 3 sets numerically, the closed
     /// form against the numerical solution of the averaged equation.
@@ -315,10 +319,15 @@ fn main_inner(cli: Cli) -> anyhow::Result<()> {
             methods,
             wi_values,
             relaxation_times,
+            shifting_law,
         } => {
             let scenes = crate::wi_map::scenes(&scene)?;
-            let selection =
-                crate::wi_map::Selection::parse(&methods, &wi_values, relaxation_times)?;
+            let selection = crate::wi_map::Selection::parse(
+                &methods,
+                &wi_values,
+                relaxation_times,
+                &shifting_law,
+            )?;
             let cases = if quick {
                 crate::wi_map::cases(true, resolution, &scenes)
             } else {

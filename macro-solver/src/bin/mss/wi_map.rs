@@ -8,7 +8,7 @@
 //! stable Wi per method and, in the cylinder, K(Wi) beside the published values.
 
 use crate::stability::quote;
-use macro_solver::config::Config;
+use macro_solver::config::{Config, ShiftingLaw};
 use macro_solver::failure::{Class, Verdict, classify};
 use macro_solver::run::run;
 use plotters::prelude::*;
@@ -108,6 +108,28 @@ pub struct WiCase {
     pub resolution: u32,
     /// Run length in relaxation times (λ, or τd for the slip-link melt).
     pub relaxation_times: f64,
+    /// The particle-shifting law ([`default_shifting`] unless `--shifting-law` names one).
+    pub shifting: ShiftingLaw,
+}
+
+/// The shifting law of a scene's cases unless `--shifting-law` names one: `fickian-max`
+/// in the cylinder (the particle-speed form vanishes at the stagnation points, and the
+/// particles arriving there close up, docs/validation.md), the paper's `fickian` in the
+/// contraction.
+pub fn default_shifting(scene: Scene) -> ShiftingLaw {
+    match scene {
+        Scene::Cylinder => ShiftingLaw::FickianMax,
+        Scene::Contraction => ShiftingLaw::Fickian,
+    }
+}
+
+/// The config key of a shifting law.
+pub fn shifting_key(law: ShiftingLaw) -> &'static str {
+    match law {
+        ShiftingLaw::Xu => "xu",
+        ShiftingLaw::Fickian => "fickian",
+        ShiftingLaw::FickianMax => "fickian-max",
+    }
 }
 
 impl WiCase {
@@ -187,12 +209,10 @@ impl WiCase {
             (Scene::Cylinder, _) => 400.0,
             (Scene::Contraction, _) => 25.0,
         };
-        // Particles arriving on the cylinder's stagnation line close up under the
-        // particle-speed Fickian shift, which vanishes there (docs/validation.md).
-        let sph = match self.scene {
-            Scene::Cylinder => "[sph]\nshifting-law = \"fickian-max\"\n",
-            Scene::Contraction => "",
-        };
+        let sph = format!(
+            "[sph]\nshifting-law = \"{}\"\n",
+            shifting_key(self.shifting)
+        );
         format!(
             "version = 1\nname = \"{name}\"\n[geometry]\n{geometry}[physics]\nc1 = 0.01\nc2 = {c2}\nc3 = {c3}\nforce = [{f:e}, 0.0]\n{sph}[time]\nend = {end:e}\noutput-interval = {half:e}\n[model]\n{model}[analysis]\naverage-from = {half:e}\nsample-interval = {si:e}\nlines = [0.0]\nprobes = []\n",
             name = self.id(),
@@ -297,6 +317,7 @@ pub fn cases(quick: bool, resolution: u32, scenes: &[Scene]) -> Vec<WiCase> {
                     wi,
                     resolution,
                     relaxation_times: 1.0,
+                    shifting: default_shifting(Scene::Cylinder),
                 });
             }
         }
@@ -315,11 +336,18 @@ pub struct Selection {
     pub wis: Option<Vec<f64>>,
     /// Run length in relaxation times.
     pub relaxation_times: Option<f64>,
+    /// The shifting law of every case (None: [`default_shifting`] per scene).
+    pub shifting: Option<ShiftingLaw>,
 }
 
 impl Selection {
     /// From the command line's lists (comma-separated; empty strings keep the defaults).
-    pub fn parse(methods: &str, wis: &str, relaxation_times: Option<f64>) -> anyhow::Result<Self> {
+    pub fn parse(
+        methods: &str,
+        wis: &str,
+        relaxation_times: Option<f64>,
+        shifting: &str,
+    ) -> anyhow::Result<Self> {
         let methods = if methods.is_empty() {
             None
         } else {
@@ -361,10 +389,26 @@ impl Selection {
         {
             anyhow::bail!("--relaxation-times {n}: must lie in (0, 100]");
         }
+        let shifting = match shifting.trim() {
+            "" => None,
+            s => Some(
+                [
+                    ShiftingLaw::Fickian,
+                    ShiftingLaw::FickianMax,
+                    ShiftingLaw::Xu,
+                ]
+                .into_iter()
+                .find(|l| shifting_key(*l) == s)
+                .ok_or_else(|| {
+                    anyhow::anyhow!("--shifting-law `{s}`: allowed are fickian, fickian-max, xu")
+                })?,
+            ),
+        };
         Ok(Selection {
             methods,
             wis,
             relaxation_times,
+            shifting,
         })
     }
 }
@@ -392,6 +436,7 @@ pub fn select(resolution: u32, scenes: &[Scene], selection: &Selection) -> Vec<W
                     wi,
                     resolution,
                     relaxation_times: selection.relaxation_times.unwrap_or(n),
+                    shifting: selection.shifting.unwrap_or(default_shifting(scene)),
                 });
             }
         }
@@ -443,17 +488,18 @@ pub fn sweep(cases: &[WiCase], out: &Path) -> anyhow::Result<Vec<WiOutcome>> {
 /// The CSV of the outcomes.
 pub fn csv(all: &[WiOutcome]) -> String {
     let mut s = String::from(
-        "scene,method,resolution,wi,relaxation_time,force,class,detector,message,steps,steps_planned,wall_seconds,wi_realised,k,k_se,density_max\n",
+        "scene,method,resolution,shifting_law,wi,relaxation_time,force,class,detector,message,steps,steps_planned,wall_seconds,wi_realised,k,k_se,density_max\n",
     );
     for o in all {
         let c = &o.case;
         let opt = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:.6e}"));
         let _ = writeln!(
             s,
-            "{},{},{},{},{:.6e},{:.6e},{},{},{},{},{},{:.1},{},{},{},{}",
+            "{},{},{},{},{},{:.6e},{:.6e},{},{},{},{},{},{:.1},{},{},{},{}",
             c.scene.name(),
             c.method.name(),
             c.resolution,
+            shifting_key(c.shifting),
             c.wi,
             c.relaxation_time(),
             c.force(),
@@ -496,7 +542,7 @@ pub fn k_published(wi: f64) -> Option<f64> {
 /// (cylinder) K at each stable Wi with the published value where it exists.
 pub fn table(all: &[WiOutcome]) -> String {
     let mut t = String::from(
-        "| scene | method | resolution | largest stable Wi | first failure | K(Wi) (published) |\n|---|---|---|---|---|---|\n",
+        "| scene | method | resolution | shifting | largest stable Wi | first failure | K(Wi) (published) |\n|---|---|---|---|---|---|---|\n",
     );
     for scene in [Scene::Cylinder, Scene::Contraction] {
         for m in Method::ALL {
@@ -537,10 +583,11 @@ pub fn table(all: &[WiOutcome]) -> String {
                 .collect();
             let _ = writeln!(
                 t,
-                "| {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} |",
                 scene.name(),
                 m.name(),
                 rows[0].case.resolution,
+                shifting_key(rows[0].case.shifting),
                 stable.map_or("–".into(), |w| w.to_string()),
                 fail,
                 if ks.is_empty() {
@@ -577,9 +624,12 @@ pub fn plot(all: &[WiOutcome], path: &Path) -> anyhow::Result<()> {
         let mut c = ChartBuilder::on(area)
             .caption(
                 format!(
-                    "{} (nominal Wi; resolution {})",
+                    "{} (nominal Wi; resolution {}; shifting {})",
                     scene.name(),
-                    all[0].case.resolution
+                    all[0].case.resolution,
+                    all.iter()
+                        .find(|o| o.case.scene == scene)
+                        .map_or("", |o| shifting_key(o.case.shifting))
                 ),
                 ("sans-serif", 18),
             )
@@ -646,7 +696,7 @@ mod tests {
     /// refuse what they cannot mean.
     #[test]
     fn a_selection_picks_methods_wi_and_length() {
-        let sel = Selection::parse("log,direct", "8, 16", Some(1.5)).unwrap();
+        let sel = Selection::parse("log,direct", "8, 16", Some(1.5), "").unwrap();
         let c = select(2, &[Scene::Cylinder], &sel);
         let got: Vec<(Method, f64)> = c.iter().map(|c| (c.method, c.wi)).collect();
         assert_eq!(
@@ -658,10 +708,17 @@ mod tests {
                 (Method::Log, 16.0)
             ]
         );
-        assert!(
-            c.iter()
-                .all(|c| c.resolution == 2 && c.relaxation_times == 1.5)
-        );
+        assert!(c.iter().all(|c| c.resolution == 2
+            && c.relaxation_times == 1.5
+            && c.shifting == ShiftingLaw::FickianMax));
+        let sel = Selection::parse("direct", "2", None, "fickian-max").unwrap();
+        let c = select(1, &[Scene::Contraction], &sel);
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].shifting, ShiftingLaw::FickianMax);
+        let cfg = Config::from_str(&c[0].toml(), "test").unwrap();
+        assert_eq!(cfg.raw.sph.shifting_law, ShiftingLaw::FickianMax);
+        let c = select(1, &[Scene::Contraction], &Selection::default());
+        assert!(c.iter().all(|c| c.shifting == ShiftingLaw::Fickian));
         assert_eq!(
             select(
                 1,
@@ -670,13 +727,17 @@ mod tests {
             ),
             cases(false, 1, &[Scene::Cylinder, Scene::Contraction])
         );
-        for (m, w, n) in [
-            ("cubic", "", None),
-            ("", "0", None),
-            ("", "x", None),
-            ("", "", Some(0.0)),
+        for (m, w, n, s) in [
+            ("cubic", "", None, ""),
+            ("", "0", None, ""),
+            ("", "x", None, ""),
+            ("", "", Some(0.0), ""),
+            ("", "", None, "lind"),
         ] {
-            assert!(Selection::parse(m, w, n).is_err(), "{m:?} {w:?} {n:?}");
+            assert!(
+                Selection::parse(m, w, n, s).is_err(),
+                "{m:?} {w:?} {n:?} {s:?}"
+            );
         }
     }
 
