@@ -369,6 +369,17 @@ pub enum ShiftingLaw {
     FickianMax,
 }
 
+impl ShiftingLaw {
+    /// Name as in configs (`sph.shifting-law`).
+    pub fn name(self) -> &'static str {
+        match self {
+            ShiftingLaw::Xu => "xu",
+            ShiftingLaw::Fickian => "fickian",
+            ShiftingLaw::FickianMax => "fickian-max",
+        }
+    }
+}
+
 /// Interpolation of the fluid velocity at a wall particle's mirror point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]

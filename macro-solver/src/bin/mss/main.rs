@@ -120,7 +120,7 @@ enum Command {
         /// Oldroyd-B, 1 τd for the slip-link melt).
         #[arg(long, requires = "wi")]
         relaxation_times: Option<f64>,
-        /// Particle shifting of every `--wi` case: fickian, fickian-max or xu (default:
+        /// Particle shifting of every `--wi` case: fickian or fickian-max (default:
         /// fickian-max in the cylinder, fickian in the contraction).
         #[arg(long, default_value = "", requires = "wi")]
         shifting_law: String,

@@ -123,15 +123,6 @@ pub fn default_shifting(scene: Scene) -> ShiftingLaw {
     }
 }
 
-/// The config key of a shifting law.
-pub fn shifting_key(law: ShiftingLaw) -> &'static str {
-    match law {
-        ShiftingLaw::Xu => "xu",
-        ShiftingLaw::Fickian => "fickian",
-        ShiftingLaw::FickianMax => "fickian-max",
-    }
-}
-
 impl WiCase {
     /// Relaxation time λ (Oldroyd-B) or τd (slip-link).
     pub fn relaxation_time(&self) -> f64 {
@@ -209,10 +200,7 @@ impl WiCase {
             (Scene::Cylinder, _) => 400.0,
             (Scene::Contraction, _) => 25.0,
         };
-        let sph = format!(
-            "[sph]\nshifting-law = \"{}\"\n",
-            shifting_key(self.shifting)
-        );
+        let sph = format!("[sph]\nshifting-law = \"{}\"\n", self.shifting.name());
         format!(
             "version = 1\nname = \"{name}\"\n[geometry]\n{geometry}[physics]\nc1 = 0.01\nc2 = {c2}\nc3 = {c3}\nforce = [{f:e}, 0.0]\n{sph}[time]\nend = {end:e}\noutput-interval = {half:e}\n[model]\n{model}[analysis]\naverage-from = {half:e}\nsample-interval = {si:e}\nlines = [0.0]\nprobes = []\n",
             name = self.id(),
@@ -389,19 +377,19 @@ impl Selection {
         {
             anyhow::bail!("--relaxation-times {n}: must lie in (0, 100]");
         }
+        // Xu's law takes a coefficient C in [0, 1] with no default, not the Fickian A = 2
+        // of the sweep's configs.
         let shifting = match shifting.trim() {
             "" => None,
             s => Some(
-                [
-                    ShiftingLaw::Fickian,
-                    ShiftingLaw::FickianMax,
-                    ShiftingLaw::Xu,
-                ]
-                .into_iter()
-                .find(|l| shifting_key(*l) == s)
-                .ok_or_else(|| {
-                    anyhow::anyhow!("--shifting-law `{s}`: allowed are fickian, fickian-max, xu")
-                })?,
+                [ShiftingLaw::Fickian, ShiftingLaw::FickianMax]
+                    .into_iter()
+                    .find(|l| l.name() == s)
+                    .ok_or_else(|| {
+                        anyhow::anyhow!(
+                            "--shifting-law `{s}`: allowed are fickian, fickian-max (xu needs its own sph.shifting coefficient in [0, 1]; run such a case with mss run)"
+                        )
+                    })?,
             ),
         };
         Ok(Selection {
@@ -499,7 +487,7 @@ pub fn csv(all: &[WiOutcome]) -> String {
             c.scene.name(),
             c.method.name(),
             c.resolution,
-            shifting_key(c.shifting),
+            c.shifting.name(),
             c.wi,
             c.relaxation_time(),
             c.force(),
@@ -587,7 +575,7 @@ pub fn table(all: &[WiOutcome]) -> String {
                 scene.name(),
                 m.name(),
                 rows[0].case.resolution,
-                shifting_key(rows[0].case.shifting),
+                rows[0].case.shifting.name(),
                 stable.map_or("–".into(), |w| w.to_string()),
                 fail,
                 if ks.is_empty() {
@@ -629,7 +617,7 @@ pub fn plot(all: &[WiOutcome], path: &Path) -> anyhow::Result<()> {
                     all[0].case.resolution,
                     all.iter()
                         .find(|o| o.case.scene == scene)
-                        .map_or("", |o| shifting_key(o.case.shifting))
+                        .map_or("", |o| o.case.shifting.name())
                 ),
                 ("sans-serif", 18),
             )
@@ -711,12 +699,15 @@ mod tests {
         assert!(c.iter().all(|c| c.resolution == 2
             && c.relaxation_times == 1.5
             && c.shifting == ShiftingLaw::FickianMax));
-        let sel = Selection::parse("direct", "2", None, "fickian-max").unwrap();
-        let c = select(1, &[Scene::Contraction], &sel);
-        assert_eq!(c.len(), 1);
-        assert_eq!(c[0].shifting, ShiftingLaw::FickianMax);
-        let cfg = Config::from_str(&c[0].toml(), "test").unwrap();
-        assert_eq!(cfg.raw.sph.shifting_law, ShiftingLaw::FickianMax);
+        // Each law's name is the config's: it reaches the case's config as that law.
+        for law in [ShiftingLaw::Fickian, ShiftingLaw::FickianMax] {
+            let sel = Selection::parse("direct", "2", None, law.name()).unwrap();
+            let c = select(1, &[Scene::Contraction], &sel);
+            assert_eq!(c.len(), 1);
+            assert_eq!(c[0].shifting, law);
+            let cfg = Config::from_str(&c[0].toml(), "test").unwrap();
+            assert_eq!(cfg.raw.sph.shifting_law, law, "{}", law.name());
+        }
         let c = select(1, &[Scene::Contraction], &Selection::default());
         assert!(c.iter().all(|c| c.shifting == ShiftingLaw::Fickian));
         assert_eq!(
@@ -733,6 +724,7 @@ mod tests {
             ("", "x", None, ""),
             ("", "", Some(0.0), ""),
             ("", "", None, "lind"),
+            ("", "", None, "xu"),
         ] {
             assert!(
                 Selection::parse(m, w, n, s).is_err(),
